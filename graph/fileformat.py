@@ -1,0 +1,137 @@
+"""Graph files: JSON in, JSON out, every problem reported with its line.
+
+The format is versioned by its top-level ``"animsynth": 1`` key. Loading
+checks the structure (:data:`~animsynth.graph.validate.SCHEMA`), then every
+node, and raises one :class:`~animsynth.graph.errors.GraphError` listing all
+problems, each located as ``file:line: nodes.id.params.name: message``.
+Saving writes the specs as they are (defaults are not added), so a file
+that loads saves back to the same JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from animsynth.graph.errors import GraphError, Problem
+from animsynth.graph.registry import suggest
+from animsynth.graph.model import Graph, NodeSpec
+from animsynth.graph.validate import graph_problems, schema_problems
+
+
+def load_graph(path: str | Path, overrides: list[tuple[str, str, Any]] = ()) -> Graph:
+    """Read and validate a graph file, after setting ``(node, param, value)`` overrides.
+
+    Raises
+    ------
+    GraphError
+        the file cannot be read or parsed, or any problem in it; all problems at once.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        raise GraphError([Problem("(file)", f"cannot read: {error}")], str(path)) from None
+    return graph_from_text(text, path, overrides)
+
+
+def graph_from_text(text: str, path: Path,
+                    overrides: list[tuple[str, str, Any]] = ()) -> Graph:
+    """A validated graph from a graph file's text; ``path`` locates messages and paths."""
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise GraphError([Problem(f"line {error.lineno} column {error.colno}",
+                                  f"not valid JSON: {error.msg}")], str(path)) from None
+    problems = schema_problems(data)
+    if not problems or _nodes_usable(data):
+        graph = graph_from_json(data, path.parent)
+        for node_id, param, value in overrides:
+            if node_id in graph.nodes:
+                graph.nodes[node_id].params[param] = value
+            else:
+                problems.append(Problem(f"--set {node_id}.{param}", f"no node {node_id!r}"
+                                        + suggest(node_id, graph.nodes)))
+        problems += graph_problems(graph)
+    if problems:
+        raise GraphError([_with_line(p, text) for p in problems], str(path))
+    return graph
+
+
+def graph_from_json(data: dict[str, Any], base_dir: str | Path) -> Graph:
+    """A graph from parsed JSON, without validation (see ``graph_problems``)."""
+    graph = Graph(base_dir)
+    for node_id, node in data["nodes"].items():
+        graph.nodes[node_id] = NodeSpec(node_id, node["type"], dict(node.get("params", {})),
+                                        dict(node.get("inputs", {})), node.get("cache"))
+    return graph
+
+
+def save_graph(graph: Graph, path: str | Path) -> None:
+    """Write a graph file atomically (a temp file renamed over the target)."""
+    path = Path(path)
+    text = json.dumps(graph.to_json(), indent=2) + "\n"
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or ".")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            handle.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def _nodes_usable(data: Any) -> bool:
+    """Whether the node entries are well-formed enough to check one by one."""
+    if not isinstance(data, dict) or not isinstance(data.get("nodes"), dict):
+        return False
+    return all(isinstance(n, dict) and isinstance(n.get("type"), str)
+               and isinstance(n.get("params", {}), dict) and isinstance(n.get("inputs", {}), dict)
+               for n in data["nodes"].values())
+
+
+def _with_line(problem: Problem, text: str) -> Problem:
+    """The problem with the line of the JSON key its location ends at, where findable."""
+    line = _line_of(problem.location, text)
+    return problem if line is None else Problem(f"line {line}: {problem.location}", problem.message)
+
+
+def _line_of(location: str, text: str) -> int | None:
+    # Find each key of the dotted path inside the value of the previous one.
+    start, end, found = 0, len(text), None
+    for key in location.split("."):
+        match = re.compile(r'"' + re.escape(key) + r'"\s*:').search(text, start, end)
+        if match is None:
+            break
+        found = match.start()
+        start, end = match.end(), _value_end(text, match.end())
+    return None if found is None else text.count("\n", 0, found) + 1
+
+
+def _value_end(text: str, start: int) -> int:
+    """Where the JSON value starting at or after ``start`` ends (brackets matched)."""
+    depth, in_string, escaped = 0, False, False
+    for index in range(start, len(text)):
+        char = text[index]
+        if in_string:
+            if escaped:
+                escaped = False
+            elif char == "\\":
+                escaped = True
+            elif char == '"':
+                in_string = False
+        elif char == '"':
+            in_string = True
+        elif char in "{[":
+            depth += 1
+        elif char in "}]":
+            depth -= 1
+            if depth <= 0:
+                return index + 1
+        elif depth == 0 and char in ",":
+            return index
+    return len(text)

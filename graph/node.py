@@ -1,0 +1,249 @@
+"""Node types: typed declarations around a ``compute`` function.
+
+A node type is a class with a type id, an integer ``version``, typed input
+and output ports, documented parameters and a ``compute`` that calls
+kernels. The class is a declaration; instances in a graph are plain data
+(:class:`animsynth.graph.model.NodeSpec`), so a graph can be saved, compared
+and hashed without running anything.
+
+``compute(ctx, **values)`` receives one keyword per connected input port and
+one per parameter (names of ports and parameters must not collide) and
+returns a dict of outputs by port name, or the bare value when the node has
+one output.
+
+Examples
+--------
+>>> from animsynth.graph import Node, Param, In, Out, types
+>>> class Scale(Node):
+...     '''Multiply a number by a factor.'''
+...     type_id = "doc_scale"
+...     inputs = {"x": In(types.Number)}
+...     outputs = {"y": Out(types.Number)}
+...     params = {"factor": Param("float", 2.0, range=(0, None), doc="multiplier")}
+...     def compute(self, ctx, x, factor):
+...         return x * factor
+>>> Scale.params["factor"].check(-1.0)
+'-1.0 is below the minimum 0'
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any as AnyValue, ClassVar, Iterable
+
+from animsynth.graph.types import PortType
+
+REQUIRED = object()
+"""Default of a parameter the graph must set."""
+
+PARAM_KINDS = ("float", "int", "bool", "str", "path", "output_path", "list", "json")
+CACHE_POLICIES = ("default", "always", "never_store")
+
+
+@dataclass(frozen=True)
+class Param:
+    """A node parameter: a JSON value with a kind, a default and a one-line doc.
+
+    Parameters
+    ----------
+    kind : one of ``PARAM_KINDS``. ``path`` is a file, folder or glob the
+        node reads, relative to the graph file; the engine keys the node on
+        its content. ``output_path`` is a file the node writes.
+    default : the value when the graph does not set it; ``REQUIRED`` if it must;
+        None for an optional parameter that may stay unset.
+    range : (low, high) inclusive bounds for numbers, either may be None.
+    choices : the allowed values, for ``str``.
+    items : the kind of each element, for ``list``.
+    doc : one line for the catalog.
+    """
+
+    kind: str
+    default: AnyValue = REQUIRED
+    range: tuple[float | None, float | None] | None = None
+    choices: tuple | None = None
+    items: str | None = None
+    doc: str = ""
+
+    def __post_init__(self) -> None:
+        if self.kind not in PARAM_KINDS:
+            raise ValueError(f"unknown parameter kind {self.kind!r}; use one of {PARAM_KINDS}")
+        if self.choices is not None:
+            object.__setattr__(self, "choices", tuple(self.choices))
+
+    @property
+    def required(self) -> bool:
+        return self.default is REQUIRED
+
+    def coerce(self, value: AnyValue) -> AnyValue:
+        """The canonical form of a valid value (ints given to a float become floats)."""
+        if value is None:
+            return None
+        if self.kind == "float":
+            return float(value)
+        if self.kind == "list":
+            return [_coerce_item(self.items, v) for v in value]
+        return value
+
+    def check(self, value: AnyValue) -> str | None:
+        """Why ``value`` is not valid for this parameter, or None when it is."""
+        if value is None and self.default is None:
+            return None  # an optional parameter left unset
+        problem = _check_kind(self.kind, value)
+        if problem:
+            return problem
+        if self.kind == "list" and self.items:
+            for i, item in enumerate(value):
+                problem = _check_kind(self.items, item)
+                if problem:
+                    return f"item {i}: {problem}"
+        if self.range is not None and self.kind in ("float", "int"):
+            low, high = self.range
+            if low is not None and value < low:
+                return f"{value!r} is below the minimum {low}"
+            if high is not None and value > high:
+                return f"{value!r} is above the maximum {high}"
+        if self.choices is not None and value not in self.choices:
+            return f"{value!r} is not one of {list(self.choices)}"
+        return None
+
+    def describe(self) -> str:
+        """The parameter's kind, default and limits in one line."""
+        text = self.kind if not self.items else f"list of {self.items}"
+        if not self.required:
+            text += f", default {self.default!r}"
+        else:
+            text += ", required"
+        if self.range is not None:
+            low, high = self.range
+            text += f", in [{'-inf' if low is None else low}, {'inf' if high is None else high}]"
+        if self.choices is not None:
+            text += f", one of {list(self.choices)}"
+        return text
+
+
+def _check_kind(kind: str, value: AnyValue) -> str | None:
+    if kind == "float":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return f"expected a number, got {_json_kind(value)}"
+        if not math.isfinite(value):
+            return f"expected a finite number, got {value!r}"
+    elif kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            return f"expected an integer, got {_json_kind(value)}"
+    elif kind == "bool":
+        if not isinstance(value, bool):
+            return f"expected true or false, got {_json_kind(value)}"
+    elif kind in ("str", "path", "output_path"):
+        if not isinstance(value, str):
+            return f"expected a string, got {_json_kind(value)}"
+        if kind != "str" and not value:
+            return "expected a path, got an empty string"
+    elif kind == "list":
+        if not isinstance(value, list):
+            return f"expected a list, got {_json_kind(value)}"
+    return None
+
+
+def _coerce_item(kind: str | None, value: AnyValue) -> AnyValue:
+    return float(value) if kind == "float" else value
+
+
+def _json_kind(value: AnyValue) -> str:
+    names = {bool: "a boolean", int: "an integer", float: "a number", str: "a string",
+             list: "a list", dict: "an object", type(None): "null"}
+    return names.get(type(value), type(value).__name__)
+
+
+@dataclass(frozen=True)
+class In:
+    """An input port. ``many`` inputs take a list of connections, in order."""
+
+    type: PortType
+    optional: bool = False
+    many: bool = False
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class Out:
+    """An output port. ``memory_only`` values (factorizations) are never written to disk
+    nor hashed by content: their fingerprint is the recipe that made them."""
+
+    type: PortType
+    memory_only: bool = False
+    doc: str = ""
+
+
+class Node:
+    """Base class of node types; subclasses declare, :meth:`compute` computes.
+
+    Class attributes
+    ----------------
+    type_id : str, the name used in graph files
+    version : int, bumped whenever the algorithm's results change
+    inputs, outputs : dict of port name -> :class:`In` / :class:`Out`
+    params : dict of parameter name -> :class:`Param`
+    cache : default cache policy, one of ``CACHE_POLICIES``
+    """
+
+    type_id: ClassVar[str] = ""
+    version: ClassVar[int] = 1
+    inputs: ClassVar[dict[str, In]] = {}
+    outputs: ClassVar[dict[str, Out]] = {}
+    params: ClassVar[dict[str, Param]] = {}
+    cache: ClassVar[str] = "default"
+
+    def compute(self, ctx: "Context", **values: AnyValue) -> AnyValue:
+        raise NotImplementedError(f"node type {self.type_id!r} does not define compute")
+
+    @classmethod
+    def summary(cls) -> str:
+        """First line of the class docstring."""
+        return (cls.__doc__ or "").strip().split("\n")[0]
+
+    @classmethod
+    def declaration_problems(cls) -> list[str]:
+        """What is wrong with the declaration itself (checked at registration)."""
+        problems = []
+        if not cls.type_id or not isinstance(cls.type_id, str):
+            problems.append("type_id must be a non-empty string")
+        if not isinstance(cls.version, int) or cls.version < 1:
+            problems.append("version must be a positive integer")
+        if not cls.outputs:
+            problems.append("a node needs at least one output port")
+        clash = set(cls.inputs) & set(cls.params)
+        if clash:
+            problems.append(f"names used for both an input and a parameter: {sorted(clash)}")
+        if cls.cache not in CACHE_POLICIES:
+            problems.append(f"cache must be one of {CACHE_POLICIES}")
+        for name, param in cls.params.items():
+            if not param.required and param.check(param.default):
+                problems.append(f"default of {name}: {param.check(param.default)}")
+        return problems
+
+    @classmethod
+    def default_output(cls) -> str:
+        """The output a bare ``"node"`` reference means: the first declared one."""
+        return next(iter(cls.outputs))
+
+
+@dataclass
+class Context:
+    """What a running node may use besides its inputs: its id and a progress callback."""
+
+    node_id: str
+    type_id: str
+    report: AnyValue = None  # callable(done, total, message) or None
+    extras: dict = field(default_factory=dict)
+
+    def progress(self, done: int, total: int, message: str = "") -> None:
+        """Tell the user how far a long node has got (e.g. frames solved)."""
+        if self.report is not None:
+            self.report(done, total, message)
+
+
+def iter_params(node_type: type[Node], kinds: Iterable[str]) -> list[str]:
+    """Names of the parameters of ``node_type`` whose kind is in ``kinds``."""
+    kinds = set(kinds)
+    return [name for name, p in node_type.params.items() if p.kind in kinds]

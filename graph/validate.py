@@ -1,0 +1,219 @@
+"""Everything wrong with a graph, found before anything runs.
+
+Validation never stops at the first problem: each check appends
+:class:`~animsynth.graph.errors.Problem` records with a location in the
+file's terms (``nodes.warp.inputs.source``), so a user fixes a graph in one
+pass. The checks are pure functions of the specs and the catalog; the only
+outside state they read is whether input files exist.
+"""
+
+from __future__ import annotations
+
+import difflib
+import glob
+import os
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+import networkx as nx
+
+from animsynth.graph import registry
+from animsynth.graph.errors import Problem
+from animsynth.graph.model import ID_PATTERN, Graph, NodeSpec, OutputRef
+from animsynth.graph.node import CACHE_POLICIES
+
+SCHEMA: dict[str, Any] = {
+    "type": "object",
+    "required": ["animsynth", "nodes"],
+    "additionalProperties": False,
+    "properties": {
+        "animsynth": {"const": 1},
+        "nodes": {
+            "type": "object",
+            "additionalProperties": {
+                "type": "object",
+                "required": ["type"],
+                "additionalProperties": False,
+                "properties": {
+                    "type": {"type": "string"},
+                    "params": {"type": "object"},
+                    "inputs": {
+                        "type": "object",
+                        "additionalProperties": {
+                            "oneOf": [
+                                {"type": "string"},
+                                {"type": "array", "items": {"type": "string"}},
+                            ]
+                        },
+                    },
+                    "cache": {"enum": list(CACHE_POLICIES)},
+                },
+            },
+        },
+    },
+}
+
+
+def schema_problems(data: Any) -> list[Problem]:
+    """Structural problems of a graph file's JSON, against :data:`SCHEMA`."""
+    validator = jsonschema.Draft202012Validator(SCHEMA)
+    problems = []
+    for error in sorted(validator.iter_errors(data), key=lambda e: list(e.absolute_path)):
+        location = ".".join(str(p) for p in error.absolute_path) or "(top level)"
+        message = error.message
+        if error.validator == "const" and list(error.absolute_path) == ["animsynth"]:
+            message = f"unsupported graph format version {error.instance!r}; this animsynth reads 1"
+        elif error.validator == "additionalProperties":
+            message = message.replace("Additional properties are not allowed", "unknown key")
+        problems.append(Problem(location, message))
+    return problems
+
+
+def graph_problems(graph: Graph) -> list[Problem]:
+    """Every problem of a graph: each node's, cycles, and outputs that overwrite inputs."""
+    problems = []
+    for spec in graph.nodes.values():
+        problems += node_problems(spec, graph.nodes, graph.base_dir)
+    problems += cycle_problems(graph)
+    problems += overwrite_problems(graph)
+    return problems
+
+
+def node_problems(spec: NodeSpec, nodes: dict[str, NodeSpec], base_dir: Path) -> list[Problem]:
+    """Problems of one node: its id, type, parameters and inputs."""
+    where = f"nodes.{spec.id}"
+    problems = []
+    if not ID_PATTERN.match(spec.id):
+        problems.append(Problem(where, "node ids use letters, digits, '_' and '-', "
+                                       "and start with a letter or '_'"))
+    node_type = registry.get(spec.type)
+    if node_type is None:
+        return problems + [Problem(f"{where}.type", f"unknown node type {spec.type!r}"
+                                   + registry.suggest(spec.type, registry.type_ids())
+                                   + "; `animsynth nodes` lists them")]
+    if spec.cache is not None and spec.cache not in CACHE_POLICIES:
+        problems.append(Problem(f"{where}.cache", f"must be one of {list(CACHE_POLICIES)}"))
+    return problems + param_problems(spec, base_dir) + input_problems(spec, nodes)
+
+
+def param_problems(spec: NodeSpec, base_dir: Path, only: str | None = None) -> list[Problem]:
+    """Unknown, missing, ill-typed or out-of-range parameters, and missing input files."""
+    node_type = registry.get(spec.type)
+    where = f"nodes.{spec.id}.params"
+    problems = []
+    for name, value in spec.params.items():
+        if only is not None and name != only:
+            continue
+        param = node_type.params.get(name)
+        if param is None:
+            problems.append(Problem(f"{where}.{name}", f"unknown parameter of {spec.type}"
+                                    + registry.suggest(name, node_type.params)
+                                    + f"; it has {sorted(node_type.params) or 'none'}"))
+            continue
+        message = param.check(value)
+        if message is None and param.kind == "path":
+            message = missing_path(value, base_dir)
+        if message:
+            problems.append(Problem(f"{where}.{name}", message))
+    if only is None:
+        for name, param in node_type.params.items():
+            if param.required and name not in spec.params:
+                problems.append(Problem(f"{where}.{name}", f"required parameter of {spec.type} "
+                                        f"is not set ({param.doc})"))
+    return problems
+
+
+def missing_path(value: str, base_dir: Path) -> str | None:
+    """Why an input path names nothing (with a close match if there is one), or None."""
+    path = Path(value).expanduser()
+    path = path if path.is_absolute() else base_dir / path
+    if glob.has_magic(str(path)):
+        return None if glob.glob(str(path)) else f"no file matches {value!r}"
+    if path.exists():
+        return None
+    siblings = os.listdir(path.parent) if path.parent.is_dir() else []
+    close = difflib.get_close_matches(path.name, siblings, n=1)
+    hint = f" (did you mean {str(Path(value).parent / close[0])!r}?)" if close else ""
+    return f"no such file {value!r}{hint}"
+
+
+def input_problems(spec: NodeSpec, nodes: dict[str, NodeSpec]) -> list[Problem]:
+    """Unknown ports, missing required inputs, dangling references, type mismatches."""
+    node_type = registry.get(spec.type)
+    where = f"nodes.{spec.id}.inputs"
+    problems = []
+    for port, source in spec.inputs.items():
+        declared = node_type.inputs.get(port)
+        if declared is None:
+            problems.append(Problem(f"{where}.{port}", f"{spec.type} has no input {port!r}"
+                                    + registry.suggest(port, node_type.inputs)
+                                    + f"; its inputs are {sorted(node_type.inputs) or 'none'}"))
+            continue
+        if isinstance(source, list) != declared.many:
+            expected = "a list of references" if declared.many else "one reference 'node.port'"
+            problems.append(Problem(f"{where}.{port}", f"expected {expected}"))
+            continue
+        for text in source if isinstance(source, list) else [source]:
+            problems += reference_problems(f"{where}.{port}", text, declared.type, nodes)
+    for port, declared in node_type.inputs.items():
+        if not declared.optional and port not in spec.inputs:
+            problems.append(Problem(f"{where}.{port}", f"required input of {spec.type} is not "
+                                    f"connected (it takes a {declared.type})"))
+    return problems
+
+
+def reference_problems(where: str, text: str, expected, nodes: dict[str, NodeSpec]) -> list[Problem]:
+    """Problems of one ``"node.port"`` reference feeding a port of type ``expected``."""
+    ref = OutputRef.parse(text)
+    upstream = nodes.get(ref.node)
+    if upstream is None:
+        return [Problem(where, f"refers to {ref.node!r}, which is not a node of this graph"
+                        + registry.suggest(ref.node, nodes))]
+    upstream_type = registry.get(upstream.type)
+    if upstream_type is None:
+        return []  # reported at the upstream node
+    port = ref.port or upstream_type.default_output()
+    out = upstream_type.outputs.get(port)
+    if out is None:
+        return [Problem(where, f"{ref.node} ({upstream.type}) has no output {port!r}"
+                        + registry.suggest(port, upstream_type.outputs)
+                        + f"; its outputs are {sorted(upstream_type.outputs)}")]
+    if not expected.accepts(out.type):
+        return [Problem(where, f"type mismatch: {ref.node}.{port} gives a {out.type}, "
+                               f"this input takes a {expected}")]
+    return []
+
+
+def cycle_problems(graph: Graph) -> list[Problem]:
+    """One problem per cycle of dependencies, naming the nodes around it."""
+    problems = []
+    dag = graph.dag
+    for component in nx.strongly_connected_components(dag):
+        if len(component) > 1 or any(dag.has_edge(n, n) for n in component):
+            cycle = [u for u, _ in nx.find_cycle(dag.subgraph(component))]
+            problems.append(Problem(f"nodes.{cycle[0]}.inputs", "cycle: "
+                                    + " -> ".join(cycle + [cycle[0]])))
+    return problems
+
+
+def overwrite_problems(graph: Graph) -> list[Problem]:
+    """Output paths that name a file the same graph reads."""
+    reads: dict[Path, str] = {}
+    writes: list[tuple[str, Path]] = []
+    for spec in graph.nodes.values():
+        node_type = registry.get(spec.type)
+        if node_type is None:
+            continue
+        for name, value in spec.params.items():
+            param = node_type.params.get(name)
+            if param is None or not isinstance(value, str) or not value:
+                continue
+            resolved = graph.resolve_path(value).resolve()
+            if param.kind == "path":
+                reads[resolved] = f"nodes.{spec.id}.params.{name}"
+            elif param.kind == "output_path":
+                writes.append((f"nodes.{spec.id}.params.{name}", resolved))
+    return [Problem(where, f"would overwrite {path.name!r}, which {reads[path]} reads; "
+                           "write somewhere else")
+            for where, path in writes if path in reads]

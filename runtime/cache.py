@@ -1,0 +1,241 @@
+"""Caches of node outputs, keyed by recipe key.
+
+Two tiers with one interface (``get``/``put`` of :class:`Entry`):
+
+- :class:`MemoryCache`, an LRU bounded in bytes, holding values of any
+  kind (factorizations included);
+- :class:`DiskCache`, a content-addressed folder that survives the process
+  and is shared between processes. Each entry is two files under
+  ``objects/<2 hex>/``: ``<key>.npz`` with the serializable values, then
+  ``<key>.json`` with the output hashes. Both are written to a temp file and
+  renamed, the JSON last, so a reader sees a whole entry or none; two
+  processes writing the same key write the same bytes, and the last rename
+  wins. A file that fails to parse is deleted and treated as a miss, so a
+  truncated entry costs a recomputation, never a crash.
+
+An entry's *hashes* are enough to key downstream nodes, so a cached node's
+values are loaded only when a node that recomputes needs them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+import warnings
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from animsynth.runtime import codec
+
+
+@dataclass
+class Entry:
+    """What a node's run left: output hashes, values (when at hand) and files written.
+
+    ``files`` maps each written path to ``[size, mtime_ns]`` so that a hit can
+    check the file is still the one this entry wrote.
+    """
+
+    hashes: dict[str, str]
+    values: dict[str, Any] = field(default_factory=dict)
+    files: dict[str, list[int]] = field(default_factory=dict)
+
+    def files_intact(self) -> bool:
+        for path, (size, mtime) in self.files.items():
+            try:
+                stat = os.stat(path)
+            except OSError:
+                return False
+            if (stat.st_size, stat.st_mtime_ns) != (size, mtime):
+                return False
+        return True
+
+
+def value_nbytes(value: Any) -> int:
+    """Rough memory footprint of a value: array bytes plus a small overhead per object."""
+    if isinstance(value, np.ndarray):
+        return value.nbytes + 112
+    if isinstance(value, (list, tuple)):
+        return 64 + sum(value_nbytes(v) for v in value)
+    if isinstance(value, dict):
+        return 64 + sum(value_nbytes(v) for v in value.values())
+    if hasattr(value, "__dataclass_fields__"):
+        return 64 + sum(value_nbytes(getattr(value, f)) for f in value.__dataclass_fields__)
+    nbytes = getattr(value, "nbytes", None)
+    if isinstance(nbytes, (int, np.integer)):
+        return int(nbytes)
+    data = getattr(value, "data", None)
+    if isinstance(data, np.ndarray):  # scipy sparse
+        return sum(getattr(value, a).nbytes for a in ("data", "indices", "indptr")
+                   if isinstance(getattr(value, a, None), np.ndarray))
+    return sys.getsizeof(value)
+
+
+class MemoryCache:
+    """Least-recently-used entries, evicted when their values exceed ``max_bytes``."""
+
+    def __init__(self, max_bytes: int = 4 << 30) -> None:
+        self.max_bytes = max_bytes
+        self._entries: OrderedDict[str, tuple[Entry, int]] = OrderedDict()
+        self.nbytes = 0
+
+    def get(self, key: str) -> Entry | None:
+        item = self._entries.get(key)
+        if item is None:
+            return None
+        self._entries.move_to_end(key)
+        return item[0]
+
+    def put(self, key: str, entry: Entry) -> None:
+        self.discard(key)
+        size = value_nbytes(entry.values)
+        self._entries[key] = (entry, size)
+        self.nbytes += size
+        while self.nbytes > self.max_bytes and len(self._entries) > 1:
+            old_key = next(iter(self._entries))
+            self.discard(old_key)
+
+    def discard(self, key: str) -> None:
+        item = self._entries.pop(key, None)
+        if item is not None:
+            self.nbytes -= item[1]
+
+    def __contains__(self, key: str) -> bool:
+        return key in self._entries
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+
+class DiskCache:
+    """A content-addressed folder of entries, bounded by ``max_bytes`` (oldest use evicted).
+
+    Use :func:`open_disk_cache` to get one that falls back to None (memory
+    only) with a warning when the folder cannot be written.
+    """
+
+    def __init__(self, root: str | Path, max_bytes: int = 10 << 30) -> None:
+        self.root = Path(root)
+        self.max_bytes = max_bytes
+        (self.root / "objects").mkdir(parents=True, exist_ok=True)
+
+    def _paths(self, key: str) -> tuple[Path, Path]:
+        folder = self.root / "objects" / key[:2]
+        return folder / f"{key}.json", folder / f"{key}.npz"
+
+    def get(self, key: str) -> Entry | None:
+        """The entry's hashes and files (values are loaded by :meth:`load_values`)."""
+        meta_path, _ = self._paths(key)
+        try:
+            meta = json.loads(meta_path.read_text())
+            entry = Entry(dict(meta["hashes"]), {}, dict(meta.get("files", {})))
+            os.utime(meta_path)  # recency for eviction
+        except FileNotFoundError:
+            return None
+        except (OSError, ValueError, KeyError, TypeError):
+            self.discard(key)
+            return None
+        return entry
+
+    def load_values(self, key: str) -> dict[str, Any] | None:
+        """The stored values of an entry, or None when absent or unreadable."""
+        _, data_path = self._paths(key)
+        try:
+            return codec.loads(data_path.read_bytes())
+        except FileNotFoundError:
+            return None
+        except (OSError, ValueError):
+            self.discard(key)
+            return None
+
+    def put(self, key: str, entry: Entry, values: dict[str, Any]) -> None:
+        """Store an entry with the given (serializable) values."""
+        meta_path, data_path = self._paths(key)
+        meta_path.parent.mkdir(parents=True, exist_ok=True)
+        _atomic_write(data_path, codec.dumps(values))
+        _atomic_write(meta_path, json.dumps({"hashes": entry.hashes, "files": entry.files,
+                                             "stored": sorted(values)}).encode())
+
+    def discard(self, key: str) -> None:
+        for path in self._paths(key):
+            try:
+                path.unlink()
+            except OSError:
+                pass
+
+    def entries(self) -> list[tuple[float, str, int]]:
+        """(last use, key, bytes) of every complete entry."""
+        found = []
+        for meta_path in (self.root / "objects").glob("*/*.json"):
+            key = meta_path.stem
+            try:
+                used = meta_path.stat().st_mtime
+                size = sum(p.stat().st_size for p in self._paths(key) if p.exists())
+            except OSError:
+                continue
+            found.append((used, key, size))
+        return found
+
+    def trim(self) -> int:
+        """Evict least recently used entries until the folder is within ``max_bytes``.
+
+        Returns
+        -------
+        int, the number of entries evicted.
+        """
+        entries = sorted(self.entries())
+        total = sum(size for _, _, size in entries)
+        evicted = 0
+        for _, key, size in entries:
+            if total <= self.max_bytes:
+                break
+            self.discard(key)
+            total -= size
+            evicted += 1
+        return evicted
+
+    # -- a small record of each graph's last run, for `plan` to explain changes --------
+    def read_record(self, name: str) -> dict[str, Any]:
+        try:
+            return json.loads((self.root / "runs" / f"{name}.json").read_text())
+        except (OSError, ValueError):
+            return {}
+
+    def write_record(self, name: str, record: dict[str, Any]) -> None:
+        path = self.root / "runs" / f"{name}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        _atomic_write(path, json.dumps(record).encode())
+
+
+def open_disk_cache(root: str | Path, max_bytes: int = 10 << 30) -> DiskCache | None:
+    """A disk cache at ``root``, or None with a warning when it cannot be written there."""
+    try:
+        cache = DiskCache(root, max_bytes)
+        probe = cache.root / "objects" / ".write-test"
+        _atomic_write(probe, b"")
+        probe.unlink()
+        return cache
+    except OSError as error:
+        warnings.warn(f"cache folder {str(root)!r} is not writable ({error.strerror or error}); "
+                      "caching in memory only", RuntimeWarning, stacklevel=2)
+        return None
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise

@@ -1,0 +1,189 @@
+"""The ``animsynth`` command: run, plan, validate, nodes.
+
+Exit codes: 0 success; 2 an invalid graph or bad input, one message per
+problem and no traceback; 1 an internal error (a bug), with its traceback.
+Node types are found through the ``animsynth.plugins`` entry points (the
+package's own ``animsynth.nodes``) and the modules named in
+``$ANIMSYNTH_PLUGINS`` (comma-separated), so the engine itself never
+imports geometry.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+import sys
+import time
+import traceback
+from importlib.metadata import entry_points
+from pathlib import Path
+from typing import Any, Sequence
+
+from animsynth.graph import registry
+from animsynth.graph.errors import GraphError
+from animsynth.graph.fileformat import load_graph
+from animsynth.runtime.events import ProgressPrinter
+from animsynth.runtime.session import Session
+
+EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class UsageError(Exception):
+    """A command line that cannot be carried out; exit code 2."""
+
+
+def load_plugins() -> None:
+    """Import every module that registers node types."""
+    modules = [ep.value for ep in entry_points(group="animsynth.plugins")]
+    modules += [m.strip() for m in os.environ.get("ANIMSYNTH_PLUGINS", "").split(",") if m.strip()]
+    for module in modules or ["animsynth.nodes"]:
+        importlib.import_module(module)
+
+
+def parse_set(text: str) -> tuple[str, str, Any]:
+    """``NODE.PARAM=VALUE`` with VALUE as JSON, or as a plain string when it is not JSON."""
+    target, sep, raw = text.partition("=")
+    node, dot, param = target.partition(".")
+    if not sep or not dot or not node or not param:
+        raise UsageError(f"--set {text!r}: expected NODE.PARAM=VALUE, e.g. --set warp.weight=100")
+    try:
+        value = json.loads(raw)
+    except json.JSONDecodeError:
+        value = raw
+    return node, param, value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="animsynth", description=(
+        "Assemble new mesh animations from existing ones (Wang & Lee, "
+        "'Example-driven Animation Synthesis') with a cached node-graph engine."))
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    def graph_command(name: str, help_text: str) -> argparse.ArgumentParser:
+        sub = commands.add_parser(name, help=help_text)
+        sub.add_argument("graph", help="graph file (JSON)")
+        return sub
+
+    def cache_options(sub: argparse.ArgumentParser) -> None:
+        sub.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=JSON",
+                         help="override a parameter (JSON, else a plain string); repeatable")
+        group = sub.add_mutually_exclusive_group()
+        group.add_argument("--cache", metavar="DIR", help="disk cache folder "
+                           "(default: $ANIMSYNTH_CACHE or the per-user cache folder)")
+        group.add_argument("--no-cache", action="store_true", help="no disk cache")
+
+    run = graph_command("run", "run a graph")
+    cache_options(run)
+    run.add_argument("--report", metavar="FILE", help="write a JSON record per node")
+    run.add_argument("-q", "--quiet", action="store_true", help="print errors only")
+    plan = graph_command("plan", "tell what a run would recompute and why; runs nothing")
+    cache_options(plan)
+    graph_command("validate", "report every problem of a graph file")
+    nodes = commands.add_parser("nodes", help="the node catalog")
+    nodes.add_argument("type", nargs="?", help="one node type, in full")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        load_plugins()
+        return COMMANDS[args.command](args)
+    except GraphError as error:
+        print_problems(error)
+        return EXIT_BAD_INPUT
+    except UsageError as error:
+        print(f"animsynth: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("animsynth: interrupted", file=sys.stderr)
+        return 130
+
+
+def print_problems(error: GraphError) -> None:
+    prefix = f"{error.source}: " if error.source else ""
+    for problem in error.problems:
+        print(f"{prefix}{problem}", file=sys.stderr)
+    count = len(error.problems)
+    print(f"{count} problem{'s' if count != 1 else ''}; nothing was run", file=sys.stderr)
+
+
+def open_session(args) -> Session:
+    overrides = [parse_set(text) for text in args.set]
+    graph = load_graph(args.graph, overrides)
+    cache_dir = False if args.no_cache else args.cache
+    return Session(graph, cache_dir=cache_dir, name=str(Path(args.graph).resolve()))
+
+
+def command_run(args) -> int:
+    session = open_session(args)
+    callbacks = [] if args.quiet else [ProgressPrinter(sys.stderr)]
+    start = time.perf_counter()
+    result = session.run(callbacks=callbacks)
+    if args.report:
+        Path(args.report).write_text(json.dumps(result.report, indent=2) + "\n")
+    counts = {s: list(result.statuses.values()).count(s)
+              for s in ("computed", "cached", "failed", "blocked")}
+    if not args.quiet:
+        print(", ".join(f"{n} {s}" for s, n in counts.items() if n)
+              + f" in {time.perf_counter() - start:.2f}s", file=sys.stderr)
+    internal = [f for f in result.failures if not f.bad_input]
+    for failure in result.failures:
+        print(f"animsynth: {args.graph}: {failure}", file=sys.stderr)
+    for failure in internal:
+        traceback.print_exception(failure.error, file=sys.stderr)
+    if internal:
+        return EXIT_INTERNAL
+    return EXIT_BAD_INPUT if result.failures else EXIT_OK
+
+
+def command_plan(args) -> int:
+    session = open_session(args)
+    for item in session.plan():
+        print(f"{item.node_id:<24} {item.type_id:<18} {item.status:<9} {item.reason}")
+    return EXIT_OK
+
+
+def command_validate(args) -> int:
+    graph = load_graph(args.graph)
+    print(f"{args.graph}: ok, {len(graph.nodes)} nodes")
+    return EXIT_OK
+
+
+def command_nodes(args) -> int:
+    if args.type is None:
+        for type_id in registry.type_ids():
+            node_type = registry.get(type_id)
+            print(f"{type_id:<20} {node_type.summary()}")
+        return EXIT_OK
+    node_type = registry.get(args.type)
+    if node_type is None:
+        raise UsageError(f"unknown node type {args.type!r}"
+                         + registry.suggest(args.type, registry.type_ids()))
+    print(describe_node_type(node_type))
+    return EXIT_OK
+
+
+def describe_node_type(node_type) -> str:
+    """The catalog entry of a node type: doc, ports and parameters."""
+    lines = [f"{node_type.type_id} (version {node_type.version}, cache {node_type.cache})", ""]
+    lines += ["  " + line for line in (node_type.__doc__ or "").strip().splitlines()]
+    lines += ["", "inputs:"] + ([
+        f"  {name:<16} {port.type}{' (optional)' if port.optional else ''}"
+        f"{' (list)' if port.many else ''}  {port.doc}"
+        for name, port in node_type.inputs.items()] or ["  (none)"])
+    lines += ["outputs:"] + [
+        f"  {name:<16} {port.type}{' (memory only)' if port.memory_only else ''}  {port.doc}"
+        for name, port in node_type.outputs.items()]
+    lines += ["params:"] + ([f"  {name:<16} {param.describe()}\n  {'':<16} {param.doc}"
+                             for name, param in node_type.params.items()] or ["  (none)"])
+    return "\n".join(lines)
+
+
+COMMANDS = {"run": command_run, "plan": command_plan, "validate": command_validate,
+            "nodes": command_nodes}
+
+if __name__ == "__main__":
+    sys.exit(main())

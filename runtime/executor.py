@@ -1,0 +1,298 @@
+"""Running a graph: recipe keys, cache lookups, node computes, early cutoff.
+
+Each node gets a *recipe key* from its type, version, parameters and the
+content hashes of its inputs and files (:func:`recipe_of`). A key found in
+a cache is a hit: the entry's output hashes are enough to key the nodes
+downstream, so a hit loads no values. A miss computes the node, loading the
+input values it needs (from memory, then disk; an input whose values are not
+kept anywhere, such as a factorization made in another process, is
+recomputed on demand). Because keys are made of content hashes, a node that
+recomputes to the same output leaves every key downstream unchanged: that
+is early cutoff, and it needs no code of its own.
+
+The order comes from :mod:`animsynth.runtime.scheduler`; the run is one
+:class:`Execution` walking it. A failing node is recorded with its error,
+its descendants are ``blocked``, and independent branches go on.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from animsynth.graph import registry
+from animsynth.graph.errors import INPUT_ERRORS, NodeFailed
+from animsynth.graph.hashing import content_hash, file_hash, recipe_key
+from animsynth.graph.model import Graph, NodeSpec
+from animsynth.graph.node import Context, Node
+from animsynth.runtime import codec, scheduler
+from animsynth.runtime.cache import DiskCache, Entry, MemoryCache
+from animsynth.runtime.events import Callback, NodeFinished, NodeProgress, NodeStarted
+
+@dataclass(frozen=True)
+class Recipe:
+    """What determines a node's outputs, and its key."""
+
+    key: str
+    params: dict[str, Any]
+    inputs: dict[str, Any]
+    files: dict[str, str]
+
+    def record(self) -> dict[str, Any]:
+        return {"key": self.key, "params": self.params, "inputs": self.inputs,
+                "files": self.files}
+
+
+def key_params(spec: NodeSpec, node_type: type[Node], graph: Graph) -> dict[str, Any]:
+    """Every parameter in canonical form, defaults included; output paths made absolute."""
+    params = {}
+    for name, param in node_type.params.items():
+        value = param.coerce(spec.params.get(name, param.default))
+        if param.kind == "output_path" and value is not None:
+            value = str(graph.resolve_path(value).resolve())
+        params[name] = value
+    return params
+
+
+def compute_params(spec: NodeSpec, node_type: type[Node], graph: Graph) -> dict[str, Any]:
+    """The parameters as ``compute`` receives them: paths absolute."""
+    params = key_params(spec, node_type, graph)
+    for name, param in node_type.params.items():
+        if param.kind == "path" and params[name] is not None:
+            params[name] = str(graph.resolve_path(params[name]))
+    return params
+
+
+def recipe_of(spec: NodeSpec, node_type: type[Node], graph: Graph,
+              input_hashes: dict[str, Any]) -> Recipe:
+    """The recipe of a node whose inputs have the given content hashes.
+
+    Raises
+    ------
+    FileNotFoundError
+        a path parameter names nothing.
+    """
+    params = key_params(spec, node_type, graph)
+    files = {name: file_hash(graph.resolve_path(params[name]))
+             for name, p in node_type.params.items()
+             if p.kind == "path" and params[name] is not None}
+    key = recipe_key(node_type.type_id, node_type.version, params, input_hashes, files)
+    return Recipe(key, params, input_hashes, files)
+
+
+def cache_policy(spec: NodeSpec, node_type: type[Node]) -> str:
+    return spec.cache or node_type.cache
+
+
+@dataclass
+class NodeState:
+    """How one node fared in a run."""
+
+    status: str = "pending"
+    recipe: Recipe | None = None
+    hashes: dict[str, str] = field(default_factory=dict)
+    seconds: float = 0.0
+    error: NodeFailed | None = None
+    reason: str = ""
+
+
+class Execution:
+    """One run of a graph against a memory cache, an optional disk cache and callbacks."""
+
+    def __init__(self, graph: Graph, memory: MemoryCache, disk: DiskCache | None,
+                 callbacks: list[Callback]) -> None:
+        self.graph = graph
+        self.dag = graph.dag
+        self.memory = memory
+        self.disk = disk
+        self.callbacks = callbacks
+        self.states: dict[str, NodeState] = {}
+        self.values: dict[str, dict[str, Any]] = {}
+
+    def emit(self, event) -> None:
+        for callback in self.callbacks:
+            callback(event)
+
+    # -- the walk ---------------------------------------------------------------------
+    def run(self, targets: list[str] | None = None) -> dict[str, NodeState]:
+        needed = scheduler.needed_nodes(self.dag, targets)
+        for node_id in scheduler.execution_order(self.dag, needed):
+            state = self.states.setdefault(node_id, NodeState())
+            if state.status != "pending":
+                continue  # recomputed on demand already
+            failed = [u for u in scheduler.upstream(self.dag, node_id)
+                      if self.states[u].status in ("failed", "blocked")]
+            if failed:
+                self._finish(node_id, "blocked", 0.0,
+                             error=f"not run: upstream node '{failed[0]}' "
+                                   f"{self.states[failed[0]].status}")
+                continue
+            try:
+                self._visit(node_id)
+            except NodeFailed as failure:
+                if failure.node_id != node_id:  # an upstream value had to be recomputed
+                    self._finish(node_id, "blocked", 0.0,
+                                 error=f"not run: upstream node '{failure.node_id}' failed")
+        return self.states
+
+    def _visit(self, node_id: str) -> None:
+        spec = self.graph.nodes[node_id]
+        node_type = registry.get(spec.type)
+        start = time.perf_counter()
+        state = self.states[node_id]
+        try:
+            state.recipe = recipe_of(spec, node_type, self.graph, self._input_hashes(spec))
+        except OSError as error:
+            self._fail(node_id, error, start)
+        if cache_policy(spec, node_type) != "always":
+            entry = self.memory.get(state.recipe.key)
+            if entry is None and self.disk is not None:
+                entry = self.disk.get(state.recipe.key)
+            if entry is not None and entry.files_intact():
+                state.hashes = entry.hashes
+                self._finish(node_id, "cached", time.perf_counter() - start)
+                return
+        self._compute(node_id)
+
+    def _input_hashes(self, spec: NodeSpec) -> dict[str, Any]:
+        node_type = registry.get(spec.type)
+        hashes: dict[str, Any] = {}
+        for port, ref in spec.input_refs():
+            upstream = self.graph.nodes[ref.node]
+            out = ref.port or registry.get(upstream.type).default_output()
+            digest = self.states[ref.node].hashes[out]
+            if node_type.inputs[port].many:
+                hashes.setdefault(port, []).append(digest)
+            else:
+                hashes[port] = digest
+        return hashes
+
+    # -- values -----------------------------------------------------------------------
+    def value(self, node_id: str, port: str | None = None) -> Any:
+        """An output value of a node that has run, loading or recomputing it if needed."""
+        spec = self.graph.nodes[node_id]
+        port = port or registry.get(spec.type).default_output()
+        if node_id in self.values:
+            return self.values[node_id][port]
+        key = self.states[node_id].recipe.key
+        entry = self.memory.get(key)
+        if entry is not None and port in entry.values:
+            self.values[node_id] = entry.values
+            return entry.values[port]
+        if self.disk is not None:
+            stored = self.disk.load_values(key)
+            if stored is not None and port in stored:
+                self.memory.put(key, Entry(self.states[node_id].hashes, stored))
+                self.values[node_id] = stored
+                return stored[port]
+        self._compute(node_id, reason="its cached outputs are not kept in this process")
+        return self.values[node_id][port]
+
+    def _input_values(self, spec: NodeSpec) -> dict[str, Any]:
+        node_type = registry.get(spec.type)
+        values: dict[str, Any] = {p: ([] if d.many else None) for p, d in node_type.inputs.items()}
+        for port, ref in spec.input_refs():
+            value = self.value(ref.node, ref.port)
+            if node_type.inputs[port].many:
+                values[port].append(value)
+            else:
+                values[port] = value
+        return values
+
+    # -- computing --------------------------------------------------------------------
+    def _compute(self, node_id: str, reason: str = "") -> None:
+        spec = self.graph.nodes[node_id]
+        node_type = registry.get(spec.type)
+        state = self.states[node_id]
+        inputs = self._input_values(spec)  # may recompute upstream nodes first
+        self.emit(NodeStarted(node_id, spec.type, reason))
+        start = time.perf_counter()
+        context = Context(node_id, spec.type, report=lambda done, total, message="":
+                          self.emit(NodeProgress(node_id, done, total, message)))
+        try:
+            result = node_type().compute(context, **inputs,
+                                         **compute_params(spec, node_type, self.graph))
+            outputs = self._outputs(node_type, result)
+            hashes = self._hashes(node_type, outputs, state.recipe.key)
+        except Exception as error:  # noqa: BLE001 - every failure is reported on its node
+            self._fail(node_id, error, start)
+        entry = Entry(hashes, outputs, self._written_files(node_type, state.recipe))
+        self.memory.put(state.recipe.key, entry)
+        if self.disk is not None and cache_policy(spec, node_type) == "default":
+            self._store(node_type, state.recipe.key, entry)
+        state.hashes = hashes
+        self.values[node_id] = outputs
+        self._finish(node_id, "computed", time.perf_counter() - start, reason=reason)
+
+    @staticmethod
+    def _outputs(node_type: type[Node], result: Any) -> dict[str, Any]:
+        if len(node_type.outputs) == 1 and not (
+                isinstance(result, dict) and set(result) == set(node_type.outputs)):
+            return {node_type.default_output(): result}
+        if not isinstance(result, dict) or set(result) != set(node_type.outputs):
+            got = sorted(result) if isinstance(result, dict) else type(result).__name__
+            raise TypeError(f"compute returned {got}, expected outputs "
+                            f"{sorted(node_type.outputs)}")
+        return result
+
+    @staticmethod
+    def _hashes(node_type: type[Node], outputs: dict[str, Any], key: str) -> dict[str, str]:
+        hashes = {}
+        for port, value in outputs.items():
+            if node_type.outputs[port].memory_only:
+                hashes[port] = content_hash(("made-by", key, port))
+            else:
+                hashes[port] = content_hash(value)
+        return hashes
+
+    @staticmethod
+    def _written_files(node_type: type[Node], recipe: Recipe) -> dict[str, list[int]]:
+        files = {}
+        for name, param in node_type.params.items():
+            path = recipe.params.get(name)
+            if param.kind == "output_path" and path and os.path.exists(path):
+                stat = os.stat(path)
+                files[path] = [stat.st_size, stat.st_mtime_ns]
+        return files
+
+    def _store(self, node_type: type[Node], key: str, entry: Entry) -> None:
+        storable = {p: v for p, v in entry.values.items()
+                    if not node_type.outputs[p].memory_only}
+        try:
+            self.disk.put(key, entry, storable)
+        except codec.NotSerializable:
+            kept = {}
+            for port, value in storable.items():
+                try:
+                    codec.dumps(value)
+                    kept[port] = value
+                except codec.NotSerializable:
+                    pass
+            self.disk.put(key, entry, kept)
+        except OSError:
+            pass  # a full or vanished cache folder costs a recomputation later, not this run
+
+    # -- outcomes ---------------------------------------------------------------------
+    def _fail(self, node_id: str, error: BaseException, start: float) -> None:
+        spec = self.graph.nodes[node_id]
+        bad_input = isinstance(error, tuple(INPUT_ERRORS))
+        failure = NodeFailed(node_id, spec.type, error, bad_input)
+        self.states[node_id].error = failure
+        self._finish(node_id, "failed", time.perf_counter() - start, error=str(error))
+        raise failure from error
+
+    def _finish(self, node_id: str, status: str, seconds: float, error: str | None = None,
+                reason: str = "") -> None:
+        state = self.states[node_id]
+        state.status, state.seconds, state.reason = status, seconds, reason
+        key = state.recipe.key if state.recipe else None
+        self.emit(NodeFinished(node_id, self.graph.nodes[node_id].type, status, seconds, key,
+                               error, reason))
+
+    def records(self) -> dict[str, dict[str, Any]]:
+        """Each resolved node's recipe, for a later ``plan`` to explain what changed."""
+        return {node_id: state.recipe.record() for node_id, state in self.states.items()
+                if state.recipe is not None and state.status in ("computed", "cached")}
+

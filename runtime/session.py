@@ -1,0 +1,220 @@
+"""Sessions: a graph plus the caches that outlive one run.
+
+A :class:`Session` is what a script, the CLI and an interactive tool hold:
+change a parameter, run again, and only what is downstream of the change
+computes, because the memory cache (factorizations included) stays between
+runs and the disk cache between processes.
+
+>>> from animsynth.runtime import Session                     # doctest: +SKIP
+>>> session = Session(graph)                                  # doctest: +SKIP
+>>> session.run()["transfer"]                                 # doctest: +SKIP
+>>> session.set("scribble", "faces", [1, 2, 3])               # doctest: +SKIP
+>>> session.run().statuses                                    # doctest: +SKIP
+
+:func:`plan` answers "what would run, and why" without computing
+anything, by comparing each node's recipe with the one recorded at the
+graph's last run.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+from animsynth.graph import registry
+from animsynth.graph.errors import GraphError, NodeFailed
+from animsynth.graph.hashing import content_hash
+from animsynth.graph.model import Graph, OutputRef
+from animsynth.graph.validate import graph_problems
+from animsynth.runtime import scheduler
+from animsynth.runtime.cache import DiskCache, MemoryCache, open_disk_cache
+from animsynth.runtime.events import Callback, RunRecorder
+from animsynth.runtime.executor import Execution, NodeState, cache_policy, recipe_of
+
+
+def default_cache_dir() -> Path:
+    """``$ANIMSYNTH_CACHE``, else the per-user cache folder of this platform."""
+    if os.environ.get("ANIMSYNTH_CACHE"):
+        return Path(os.environ["ANIMSYNTH_CACHE"])
+    import platformdirs
+
+    return Path(platformdirs.user_cache_dir("animsynth"))
+
+
+class RunResult:
+    """The outcome of one run: a status per node, values by ``"node"`` or ``"node.port"``."""
+
+    def __init__(self, execution: Execution, recorder: RunRecorder) -> None:
+        self._execution = execution
+        self.states: dict[str, NodeState] = execution.states
+        self.report = recorder.report()
+
+    @property
+    def statuses(self) -> dict[str, str]:
+        return {node: state.status for node, state in self.states.items()}
+
+    @property
+    def failures(self) -> list[NodeFailed]:
+        return [s.error for s in self.states.values() if s.error is not None]
+
+    @property
+    def ok(self) -> bool:
+        return all(s.status in ("computed", "cached") for s in self.states.values())
+
+    def __getitem__(self, reference: str) -> Any:
+        ref = OutputRef.parse(reference)
+        state = self.states.get(ref.node)
+        if state is None or state.status not in ("computed", "cached"):
+            status = "not part of this run" if state is None else state.status
+            raise KeyError(f"no value for {reference!r}: the node is {status}")
+        return self._execution.value(ref.node, ref.port)
+
+
+class Session:
+    """A graph with a memory cache kept across runs and an optional disk cache.
+
+    Parameters
+    ----------
+    graph : the graph to run; edit it through :meth:`set` or directly.
+    cache_dir : folder of the disk cache; None for :func:`default_cache_dir`,
+        False for no disk cache.
+    memory_bytes, disk_bytes : size limits of the two caches.
+    callbacks : called with every event of every run.
+    name : identifies the graph in the disk cache's run records (used by
+        ``plan``); by default the graph's folder.
+    """
+
+    def __init__(self, graph: Graph, cache_dir: str | Path | None | bool = None,
+                 memory_bytes: int = 4 << 30, disk_bytes: int = 10 << 30,
+                 callbacks: Iterable[Callback] = (), name: str | None = None) -> None:
+        self.graph = graph
+        self.memory = MemoryCache(memory_bytes)
+        if cache_dir is False:
+            self.disk: DiskCache | None = None
+        else:
+            self.disk = open_disk_cache(cache_dir or default_cache_dir(), disk_bytes)
+        self.callbacks = list(callbacks)
+        self.name = content_hash(name or str(Path(graph.base_dir).resolve()))
+        self._record: dict[str, Any] = self.disk.read_record(self.name) if self.disk else {}
+
+    def set(self, node_id: str, param: str, value: Any) -> None:
+        """Set a parameter of a node (checked at once; see :meth:`Graph.set`)."""
+        self.graph.set(node_id, param, value)
+
+    def run(self, targets: list[str] | None = None,
+            callbacks: Iterable[Callback] = ()) -> RunResult:
+        """Run the nodes ``targets`` need (all when None); failures are in the result.
+
+        Raises
+        ------
+        GraphError
+            the graph is invalid; nothing runs.
+        """
+        problems = graph_problems(self.graph)
+        if problems:
+            raise GraphError(problems)
+        recorder = RunRecorder()
+        execution = Execution(self.graph, self.memory, self.disk,
+                              [recorder, *self.callbacks, *callbacks])
+        execution.run(targets)
+        self._record.update(execution.records())
+        if self.disk is not None:
+            try:
+                self.disk.write_record(self.name, self._record)
+                self.disk.trim()
+            except OSError:
+                pass  # the record only serves explanations; the run itself succeeded
+        return RunResult(execution, recorder)
+
+    def plan(self, targets: list[str] | None = None) -> list[PlanItem]:
+        """What a run would do, node by node, and why; computes nothing."""
+        return plan(self.graph, self.memory, self.disk, self._record, targets)
+
+
+@dataclass(frozen=True)
+class PlanItem:
+    """Whether a node would be ``cached``, ``recompute``, or ``depends`` on an upstream
+    node that recomputes (it stays cached if that node's output comes out the same)."""
+
+    node_id: str
+    type_id: str
+    status: str
+    reason: str
+
+
+def plan(graph: Graph, memory: MemoryCache, disk: DiskCache | None,
+         record: dict[str, Any], targets: list[str] | None = None) -> list[PlanItem]:
+    """The plan of a run of ``graph`` against these caches (see :class:`PlanItem`).
+
+    Raises
+    ------
+    GraphError
+        the graph is invalid.
+    """
+    problems = graph_problems(graph)
+    if problems:
+        raise GraphError(problems)
+    dag = graph.dag
+    hashes: dict[str, dict[str, str]] = {}
+    items = []
+    for node_id in scheduler.execution_order(dag, scheduler.needed_nodes(dag, targets)):
+        spec = graph.nodes[node_id]
+        node_type = registry.get(spec.type)
+        unknown = [ref for _, ref in spec.input_refs() if ref.node not in hashes]
+        if unknown:
+            items.append(PlanItem(node_id, spec.type, "depends",
+                                  f"input from '{unknown[0].node}', which recomputes"))
+            continue
+        input_hashes: dict[str, Any] = {}
+        for port, ref in spec.input_refs():
+            out = ref.port or registry.get(graph.nodes[ref.node].type).default_output()
+            if node_type.inputs[port].many:
+                input_hashes.setdefault(port, []).append(hashes[ref.node][out])
+            else:
+                input_hashes[port] = hashes[ref.node][out]
+        try:
+            recipe = recipe_of(spec, node_type, graph, input_hashes)
+        except OSError as error:
+            items.append(PlanItem(node_id, spec.type, "recompute", f"would fail: {error}"))
+            continue
+        entry = None
+        if cache_policy(spec, node_type) != "always":
+            entry = memory.get(recipe.key) or (disk.get(recipe.key) if disk else None)
+        if entry is not None and entry.files_intact():
+            hashes[node_id] = entry.hashes
+            items.append(PlanItem(node_id, spec.type, "cached", "same recipe as a cached run"))
+        else:
+            items.append(PlanItem(node_id, spec.type, "recompute",
+                                  _why(recipe, record.get(node_id), spec, node_type, entry)))
+    return items
+
+
+def _why(recipe, previous: dict[str, Any] | None, spec, node_type, entry) -> str:
+    if cache_policy(spec, node_type) == "always":
+        return "cache policy 'always'"
+    if entry is not None:
+        return "a file it wrote is missing or was changed"
+    if previous is None:
+        return "not run before"
+    reasons = []
+    for name, value in recipe.params.items():
+        old = previous["params"].get(name)
+        if old != value:
+            reasons.append(f"parameter {name} changed ({_short(old)} -> {_short(value)})")
+    for port in sorted(set(recipe.inputs) | set(previous["inputs"])):
+        if recipe.inputs.get(port) != previous["inputs"].get(port):
+            reasons.append(f"input {port} changed")
+    for name in sorted(set(recipe.files) | set(previous["files"])):
+        if recipe.files.get(name) != previous["files"].get(name):
+            reasons.append(f"the file of {name} changed")
+    if not reasons:
+        reasons.append("node version changed" if recipe.key != previous["key"]
+                       else "its cache entry is gone (evicted, or another cache folder)")
+    return "; ".join(reasons)
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
