@@ -192,6 +192,8 @@ def cycle_problems(graph: Graph) -> list[Problem]:
     for component in nx.strongly_connected_components(dag):
         if len(component) > 1 or any(dag.has_edge(n, n) for n in component):
             cycle = [u for u, _ in nx.find_cycle(dag.subgraph(component))]
+            first = min(range(len(cycle)), key=lambda i: list(graph.nodes).index(cycle[i]))
+            cycle = cycle[first:] + cycle[:first]
             problems.append(Problem(f"nodes.{cycle[0]}.inputs", "cycle: "
                                     + " -> ".join(cycle + [cycle[0]])))
     return problems

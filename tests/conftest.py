@@ -1,0 +1,23 @@
+import sys
+from pathlib import Path
+
+import pytest
+
+TESTS = Path(__file__).resolve().parent
+sys.path.insert(0, str(TESTS))
+
+DATA = TESTS.parents[0].parent / "shared" / "data"
+
+
+@pytest.fixture
+def data_dir() -> Path:
+    """The shared real-data folder beside the checkout; skips when it is absent."""
+    if not DATA.is_dir():
+        pytest.skip(f"real data not found at {DATA} (it lives in ../shared/data beside the repo)")
+    return DATA
+
+
+@pytest.fixture(autouse=True)
+def _isolated_cache(tmp_path, monkeypatch):
+    # No test may touch the user's real cache folder.
+    monkeypatch.setenv("ANIMSYNTH_CACHE", str(tmp_path / "user-cache"))
