@@ -1,0 +1,1 @@
+"""Reading and writing meshes, animations and markers (placeholder, see dispatch)."""
