@@ -9,13 +9,21 @@ like the edges do:
 
 where e3 = v4 - v1. D is what the paper's Eq. 1 compares between faces and
 what Eqs. 5-6 blend and transfer.
+
+:class:`PolarGradients` keeps the gradients of an animation together with
+their polar decompositions D = R S (section 3.2.2), computed once per source
+animation so that every change of blending weights reuses them.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import face_cross_products
+from animsynth.nodes.rotations import polar_decomposition
 
 # Relative to the largest face, a face whose doubled area is below this is
 # treated as degenerate: its frame cannot be inverted meaningfully.
@@ -34,12 +42,12 @@ def face_frames(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     -------
     (..., m, 3, 3) float array; column j is edge e_{j+1}.
     """
-    v0 = vertices[..., faces[:, 0], :]
-    e1 = vertices[..., faces[:, 1], :] - v0
-    e2 = vertices[..., faces[:, 2], :] - v0
+    v0 = np.take(vertices, faces[:, 0], axis=-2)
+    e1 = np.take(vertices, faces[:, 1], axis=-2) - v0
+    e2 = np.take(vertices, faces[:, 2], axis=-2) - v0
     cross = np.cross(e1, e2)
-    length = np.linalg.norm(cross, axis=-1, keepdims=True)
-    e3 = np.divide(cross, np.sqrt(length), out=np.zeros_like(cross), where=length > 0)
+    root_length = np.sqrt(np.sqrt(np.einsum("...i,...i->...", cross, cross)))[..., None]
+    e3 = np.divide(cross, root_length, out=np.zeros_like(cross), where=root_length > 0)
     return np.stack([e1, e2, e3], axis=-1)
 
 
@@ -73,13 +81,90 @@ def deformation_gradients(
 
     Returns
     -------
-    (k, m, 3, 3) float array; the identity for degenerate rest faces, which
+    (k, m, 3, 3) float64 array; the identity for degenerate rest faces, which
     have no frame to invert.
+
+    Raises
+    ------
+    InvalidInput
+        frames whose shape does not match the reference.
     """
-    rest = face_frames(reference, faces)
+    frames = np.asarray(frames, dtype=np.float64)
+    if frames.ndim != 3 or frames.shape[1:] != np.shape(reference):
+        raise InvalidInput(
+            f"frames have shape {frames.shape}, expected (k, {len(reference)}, 3) "
+            "to match the reference mesh"
+        )
+    rest = face_frames(np.asarray(reference, dtype=np.float64), faces)
     degenerate = degenerate_faces(reference, faces)
     rest[degenerate] = np.eye(3)
     rest_inverse = np.linalg.inv(rest)
-    gradients = face_frames(frames, faces) @ rest_inverse
+    gradients = np.empty((len(frames), len(faces), 3, 3))
+    # One frame at a time: its temporaries fit in cache and are reused, where
+    # temporaries for all frames at once are k times larger and about three
+    # times slower in total.
+    for frame, out in zip(frames, gradients):
+        np.matmul(face_frames(frame, faces), rest_inverse, out=out)
     gradients[:, degenerate] = np.eye(3)
     return gradients
+
+
+@dataclass(frozen=True, eq=False)
+class PolarGradients:
+    """Deformation gradients with their polar decompositions D = R S.
+
+    Attributes
+    ----------
+    matrices : (k, m, 3, 3) float64 array, D
+    rotations : (k, m, 4) float64 array, R as unit quaternions w-x-y-z
+    stretches : (k, m, 3, 3) float64 array, S, symmetric
+
+    ``matrices`` is kept alongside its factors so that faces which need no
+    interpolation are passed on bit for bit.
+    """
+
+    matrices: np.ndarray
+    rotations: np.ndarray
+    stretches: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("matrices", "rotations", "stretches"):
+            object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=np.float64))
+        k_m = self.matrices.shape[:-2]
+        if (
+            self.matrices.ndim != 4
+            or self.matrices.shape[-2:] != (3, 3)
+            or self.rotations.shape != k_m + (4,)
+            or self.stretches.shape != k_m + (3, 3)
+        ):
+            raise InvalidInput(
+                f"polar gradients have shapes matrices {self.matrices.shape}, rotations "
+                f"{self.rotations.shape}, stretches {self.stretches.shape}; expected "
+                "(k, m, 3, 3), (k, m, 4), (k, m, 3, 3)"
+            )
+
+    @classmethod
+    def from_matrices(cls, matrices: np.ndarray) -> PolarGradients:
+        """Decompose gradients (k, m, 3, 3) once; see :func:`polar_decomposition`."""
+        return cls(matrices, *polar_decomposition(matrices))
+
+    @classmethod
+    def identity(cls, n_frames: int, n_faces: int) -> PolarGradients:
+        """The rest pose: identity gradients, as read-only broadcast views (no memory)."""
+        eye = np.broadcast_to(np.eye(3), (n_frames, n_faces, 3, 3))
+        unit = np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0]), (n_frames, n_faces, 4))
+        return cls(eye, unit, eye)
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.matrices.shape[0])
+
+    @property
+    def n_faces(self) -> int:
+        return int(self.matrices.shape[1])
+
+    def take_frames(self, indices: np.ndarray) -> PolarGradients:
+        """The frames at ``indices`` ((j,) int array), e.g. a layer's time mapping."""
+        return PolarGradients(
+            self.matrices[indices], self.rotations[indices], self.stretches[indices]
+        )
