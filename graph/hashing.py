@@ -8,7 +8,7 @@ cache miss. Arrays hash their dtype and shape with their bytes, so arrays
 that differ only in either hash differently. Dataclasses hash their class
 name and fields.
 
-A node's *recipe key* hashes what determines its outputs: its type id and
+Digests are 128-bit xxh3, in hex. A node's *recipe key* hashes what determines its outputs: its type id and
 version, its parameters in canonical form, the content hashes of its inputs
 and of the files it reads.
 """
@@ -18,21 +18,22 @@ from __future__ import annotations
 import dataclasses
 import functools
 import glob
-import hashlib
 import json
 import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import xxhash
 
 from animsynth.graph.errors import UnhashableValueError
 
-DIGEST_SIZE = 16
 
-
-def _hasher() -> "hashlib._Hash":
-    return hashlib.blake2b(digest_size=DIGEST_SIZE)
+def _hasher() -> xxhash.xxh3_128:
+    # 128-bit xxh3: not cryptographic, but collisions between honest values are out
+    # of reach, and it hashes ~15 GB/s where blake2b does ~1, which matters for
+    # the hundreds of megabytes of gradients an animation has.
+    return xxhash.xxh3_128()
 
 
 def content_hash(value: Any) -> str:
