@@ -101,3 +101,22 @@ def check_animation_to_write(path: PathLike, animation: Animation) -> None:
         raise InvalidInput(f"{path}: not written: the animation has no frames")
     if not (np.isfinite(animation.fps) and animation.fps > 0):
         raise InvalidInput(f"{path}: not written: fps is {animation.fps}, expected > 0")
+
+
+def frame_rate(times: np.ndarray) -> float:
+    """Frames per second implied by evenly spaced frame times, 24 when they imply none.
+
+    Point caches and glTF store times as float32, which cannot hold 1/24 exactly;
+    the rate is taken over the whole span and rounded to 4 decimals so that
+    24, 30 or 23.976 come back as written.
+
+    Parameters
+    ----------
+    times : (k,) float array of seconds
+
+    Returns
+    -------
+    float
+    """
+    span = float(times[-1]) - float(times[0]) if len(times) >= 2 else 0.0
+    return round((len(times) - 1) / span, 4) if span > 0 else 24.0

@@ -26,6 +26,7 @@ from animsynth.nodes.formats.common import (
     PathLike,
     check_animation_to_write,
     first_nonfinite,
+    frame_rate,
     read_bytes,
 )
 from animsynth.nodes.mesh import Animation, Mesh
@@ -78,7 +79,7 @@ def read_mdd(path: PathLike, reference: Mesh, fps: float | None = None) -> Anima
     path : the .mdd file
     reference : Mesh whose n vertices the cache moves
     fps : float, optional; overrides the rate implied by the stored frame times
-        (default: 1 / (time[1] - time[0]), or 24 with fewer than 2 frames)
+        (default: from the frame times, 24 with fewer than 2 frames)
 
     Returns
     -------
@@ -106,10 +107,7 @@ def read_mdd(path: PathLike, reference: Mesh, fps: float | None = None) -> Anima
     extra = len(data) - check_times == block * (count + 1)
     frames = _positions(path, data, check_times + block * extra, count, points, ">f4",
                         ("frames", "points"), reference)
-    if fps is None:
-        step = float(times[1] - times[0]) if count >= 2 else 0.0
-        fps = 1.0 / step if step > 0 else 24.0
-    return Animation(reference, frames, fps)
+    return Animation(reference, frames, frame_rate(times) if fps is None else fps)
 
 
 def _positions(

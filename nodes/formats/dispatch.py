@@ -1,0 +1,166 @@
+"""One entry point per kind of data, choosing the format by file extension.
+
+========================  =====================================================
+read_mesh                 .obj .ply .off .npz
+read_animation            .npz .glb; .pc2 .mdd (+ reference mesh);
+                          a folder, glob or ``#`` pattern of .obj/.ply frames
+read_markers              any text file
+write_mesh                .obj .ply (optionally with per-face colors) .npz
+write_animation           .npz .pc2 .mdd .glb; a folder or ``#`` pattern
+                          (``out/frame_####.obj``) for an OBJ/PLY sequence
+========================  =====================================================
+
+Extensions are matched case-insensitively. See each format's module for its
+details (:mod:`.obj`, :mod:`.ply`, :mod:`.off`, :mod:`.npz`,
+:mod:`.pointcache`, :mod:`.gltf`, :mod:`.sequence`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from animsynth.nodes.errors import InvalidInput
+from animsynth.nodes.formats.common import PathLike
+from animsynth.nodes.formats.gltf import read_glb, write_glb
+from animsynth.nodes.formats.markers import read_markers
+from animsynth.nodes.formats.npz import (
+    read_animation_npz,
+    read_mesh_npz,
+    write_animation_npz,
+    write_mesh_npz,
+)
+from animsynth.nodes.formats.obj import read_obj, write_obj
+from animsynth.nodes.formats.off import read_off
+from animsynth.nodes.formats.ply import read_ply, write_ply
+from animsynth.nodes.formats.pointcache import read_mdd, read_pc2, write_mdd, write_pc2
+from animsynth.nodes.formats.sequence import is_sequence_path, read_sequence, write_sequence
+from animsynth.nodes.mesh import Animation, Mesh
+
+__all__ = ["read_mesh", "read_animation", "read_markers", "write_mesh", "write_animation"]
+
+MESH_READERS: dict[str, Callable[[PathLike], Mesh]] = {
+    ".obj": read_obj, ".ply": read_ply, ".off": read_off, ".npz": read_mesh_npz,
+}
+POINT_CACHE_READERS = {".pc2": read_pc2, ".mdd": read_mdd}
+ANIMATION_WRITERS: dict[str, Callable[[PathLike, Animation], None]] = {
+    ".npz": write_animation_npz, ".pc2": write_pc2, ".mdd": write_mdd, ".glb": write_glb,
+}
+
+
+def _suffix(path: PathLike, known: dict | tuple, what: str) -> str:
+    """The lower-case extension of ``path``, which must be one of ``known``."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in known:
+        raise InvalidInput(f"{path}: cannot {what} '{suffix or 'no extension'}' files "
+                           f"(known: {', '.join(known)})")
+    return suffix
+
+
+def read_mesh(path: PathLike) -> Mesh:
+    """Read a triangle mesh, keeping the file's vertex order and count.
+
+    Parameters
+    ----------
+    path : .obj, .ply, .off or .npz file
+
+    Returns
+    -------
+    Mesh with (n, 3) float64 vertices and (m, 3) int64 faces; polygons are
+    fan-triangulated.
+
+    Raises
+    ------
+    InvalidInput
+        an unknown extension, or a file that is not a usable mesh (naming the
+        file and the line or header field).
+    """
+    return MESH_READERS[_suffix(path, MESH_READERS, "read meshes from")](path)
+
+
+def read_animation(
+    path: PathLike, reference: Mesh | PathLike | None = None, fps: float | None = None
+) -> Animation:
+    """Read a mesh animation.
+
+    Parameters
+    ----------
+    path : .npz or .glb (which hold their own reference mesh), .pc2 or .mdd
+        (which need ``reference``), or a folder, glob (``walk/*.obj``) or
+        frame pattern (``walk/frame_####.obj``) of OBJ/PLY frame files
+    reference : Mesh or mesh file, the rest pose; required for point caches,
+        optional for frame sequences, refused for .npz and .glb
+    fps : float, optional; overrides the file's rate (default 24 where a
+        format stores none)
+
+    Returns
+    -------
+    Animation with (k, n, 3) frames
+
+    Raises
+    ------
+    InvalidInput
+        an unknown extension, a missing or superfluous reference, or a bad file.
+    """
+    if is_sequence_path(path):
+        return read_sequence(path, reference, fps)
+    suffix = _suffix(path, (".npz", ".glb", *POINT_CACHE_READERS), "read animations from")
+    if suffix in POINT_CACHE_READERS:
+        if reference is None:
+            raise InvalidInput(f"{path}: a {suffix} point cache holds only positions: "
+                               "give the reference mesh it animates")
+        mesh = reference if isinstance(reference, Mesh) else read_mesh(reference)
+        return POINT_CACHE_READERS[suffix](path, mesh, fps)
+    if reference is not None:
+        raise InvalidInput(f"{path}: a {suffix} animation holds its own reference mesh; "
+                           "a reference is only used with .pc2, .mdd and frame sequences")
+    return read_animation_npz(path, fps) if suffix == ".npz" else read_glb(path, fps)
+
+
+def write_mesh(path: PathLike, mesh: Mesh, face_colors: np.ndarray | None = None) -> None:
+    """Write a mesh atomically (a temporary file renamed into place).
+
+    Parameters
+    ----------
+    path : .obj, .ply or .npz file
+    mesh : Mesh with (n, 3) vertices and (m, 3) faces
+    face_colors : (m, 3) uint8 or [0, 1] float array, optional; PLY only
+
+    Raises
+    ------
+    InvalidInput
+        an unknown extension, colors for a format other than PLY, or an
+        unusable mesh; nothing is written.
+    """
+    suffix = _suffix(path, (".obj", ".ply", ".npz"), "write meshes as")
+    if suffix == ".ply":
+        write_ply(path, mesh, face_colors)
+    elif face_colors is not None:
+        raise InvalidInput(f"{path}: not written: per-face colors need a .ply file")
+    elif suffix == ".obj":
+        write_obj(path, mesh)
+    else:
+        write_mesh_npz(path, mesh)
+
+
+def write_animation(path: PathLike, animation: Animation) -> None:
+    """Write an animation atomically, choosing the format by extension.
+
+    Parameters
+    ----------
+    path : .npz, .pc2, .mdd or .glb file; or a folder or frame pattern
+        (``out/frame_####.obj``, ``out/frame_####.ply``) for a sequence of mesh
+        files plus ``frame_reference.obj`` (see :mod:`.sequence`)
+    animation : Animation with (k, n, 3) frames
+
+    Raises
+    ------
+    InvalidInput
+        an unknown extension or an unusable animation; nothing is written.
+    """
+    if is_sequence_path(path):
+        write_sequence(path, animation)
+        return
+    ANIMATION_WRITERS[_suffix(path, ANIMATION_WRITERS, "write animations as")](path, animation)
