@@ -137,6 +137,28 @@ def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.divide(cross, norm, out=np.zeros_like(cross), where=norm > 0)
 
 
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Unit area-weighted normal of every vertex.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array, counter-clockwise
+
+    Returns
+    -------
+    (n, 3) float array; zero rows for vertices no face with area uses.
+    """
+    cross = face_cross_products(vertices, faces)
+    corners = faces.ravel()
+    summed = np.stack(
+        [np.bincount(corners, weights=np.repeat(cross[:, c], 3), minlength=len(vertices)) for c in range(3)],
+        axis=1,
+    )
+    norm = np.linalg.norm(summed, axis=1, keepdims=True)
+    return np.divide(summed, norm, out=np.zeros_like(summed), where=norm > 0)
+
+
 def face_centroids(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Centroid of every face.
 
@@ -268,3 +290,54 @@ def check_mesh(vertices: np.ndarray, faces: np.ndarray, name: str = "mesh") -> N
         raise InvalidInput(
             f"{name}: face index {worst} out of range for {len(vertices)} vertices"
         )
+
+
+class SparseCholesky:
+    """Sparse Cholesky factor of a symmetric positive definite matrix, for many solves.
+
+    Factoring is the expensive step of every least-squares solve here (warp,
+    blending weights, transfer); keeping the factor lets each new right-hand
+    side cost two triangular solves. The factorization is CHOLMOD's, through
+    cholespy.
+
+    Parameters
+    ----------
+    matrix : (n, n) scipy.sparse matrix, symmetric positive definite
+
+    Raises
+    ------
+    InvalidInput
+        the matrix is not positive definite (an unconstrained or singular system).
+    """
+
+    def __init__(self, matrix: sp.spmatrix) -> None:
+        from cholespy import CholeskySolverD, MatrixType
+
+        coo = sp.coo_matrix(matrix)
+        self.n = int(coo.shape[0])
+        try:
+            self._solver = CholeskySolverD(
+                self.n,
+                coo.row.astype(np.int32),
+                coo.col.astype(np.int32),
+                coo.data.astype(np.float64),
+                MatrixType.COO,
+            )
+        except ValueError as error:
+            raise InvalidInput(f"sparse system of size {self.n} cannot be factored: {error}") from None
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """Solution x of A x = rhs.
+
+        Parameters
+        ----------
+        rhs : (n,) or (n, c) float array
+
+        Returns
+        -------
+        float64 array, same shape as ``rhs``
+        """
+        b = np.ascontiguousarray(rhs, dtype=np.float64)
+        x = np.empty_like(b)
+        self._solver.solve(b, x)
+        return x

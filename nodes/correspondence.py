@@ -1,0 +1,147 @@
+"""Correspondence map between warped source and target faces (paper section 3.1.3).
+
+Once :mod:`animsynth.nodes.warp` has brought both meshes into similar
+shapes, a source face is compatible with a target face when their centroids
+are close (within ``radius`` times the bounding-box diagonal of the warped
+target) and their normals are less than 90 degrees apart (so the two sides of
+an armpit do not match). Every target face gets at least one source face: if
+none is compatible, the nearest source face whose normal passes the test
+(among the few nearest centroids), else simply the nearest.
+
+The map is a sparse averaging operator A (m_target x m_source, rows sum to 1,
+uniform weights over the compatible faces), built once with a KD-tree. A
+target face's source deformation gradient is the row average A D of the
+compatible faces' gradients. The average is of the matrices D themselves,
+not of their rotations: the faces of one row lie within a few percent of the
+diagonal of each other and turn nearly alike, so the mean is close to a
+rotation times a stretch, and the least-squares transfer that follows
+(Sumner & Popovic) fits vertices to these gradients without needing them to
+be exact rotations. Interpolating rotations properly is the blend step's job.
+
+Each target face averages at most ``max_neighbours`` source faces, the
+nearest ones: on horse -> camel (2% radius, ~210 compatible faces a row
+without the cap) 64 nearest give the same transfer error to 0.01% of the
+diagonal, at a third of the cost.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+from animsynth.nodes.errors import InvalidInput
+from animsynth.nodes.mesh import bounding_box_diagonal, check_mesh, face_centroids, face_normals
+
+RADIUS = 0.02
+MAX_NEIGHBOURS = 64
+
+# When no face is within the radius: how many nearest centroids to search for one
+# that passes the normal test before settling for the nearest.
+FALLBACK_CANDIDATES = 16
+
+
+def compatible_faces(
+    source_warped: np.ndarray,
+    source_faces: np.ndarray,
+    target_warped: np.ndarray,
+    target_faces: np.ndarray,
+    radius: float = RADIUS,
+    max_neighbours: int = MAX_NEIGHBOURS,
+) -> sp.csr_matrix:
+    """Averaging operator from source faces to target faces (section 3.1.3).
+
+    Parameters
+    ----------
+    source_warped : (n_s, 3) float array, the warped source vertices
+    source_faces : (m_s, 3) int array
+    target_warped : (n_t, 3) float array, the warped target vertices
+    target_faces : (m_t, 3) int array
+    radius : float, centroid distance, relative to the warped target's
+        bounding-box diagonal
+    max_neighbours : int, at most this many (nearest) compatible faces a row
+
+    Returns
+    -------
+    (m_t, m_s) scipy.sparse.csr_matrix of float64; each row holds 1/c at its
+    c >= 1 compatible source faces.
+    """
+    check_mesh(source_warped, source_faces, "warped source")
+    check_mesh(target_warped, target_faces, "warped target")
+    if not (np.isfinite(radius) and radius >= 0):
+        raise InvalidInput(f"correspondence radius {radius} must be a non-negative number")
+    if max_neighbours < 1:
+        raise InvalidInput(f"max_neighbours {max_neighbours} must be at least 1")
+    source_centroids = face_centroids(source_warped, source_faces)
+    target_centroids = face_centroids(target_warped, target_faces)
+    source_normals = face_normals(source_warped, source_faces)
+    target_normals = face_normals(target_warped, target_faces)
+    tree = cKDTree(source_centroids)
+    m_t, m_s = len(target_faces), len(source_faces)
+
+    distance, nearest = tree.query(
+        target_centroids,
+        k=min(max_neighbours, m_s),
+        distance_upper_bound=radius * bounding_box_diagonal(target_warped),
+        workers=-1,
+    )
+    distance, nearest = distance.reshape(m_t, -1), nearest.reshape(m_t, -1)
+    within = np.isfinite(distance)
+    nearest = np.where(within, nearest, 0)
+    facing = np.einsum("ij,ikj->ik", target_normals, source_normals[nearest]) > 0
+    compatible = within & facing
+    rows, slots = np.nonzero(compatible)
+    cols = nearest[rows, slots]
+
+    lonely = np.flatnonzero(~compatible.any(axis=1))
+    if len(lonely):
+        _, candidates = tree.query(target_centroids[lonely], k=min(FALLBACK_CANDIDATES, m_s))
+        candidates = candidates.reshape(len(lonely), -1)
+        passes = np.einsum("ij,ikj->ik", target_normals[lonely], source_normals[candidates]) > 0
+        # argmax picks the first (nearest) passing candidate, or the nearest when none pass.
+        fallback = candidates[np.arange(len(lonely)), np.argmax(passes, axis=1)]
+        rows = np.concatenate([rows, lonely])
+        cols = np.concatenate([cols, fallback])
+
+    count = np.bincount(rows, minlength=m_t)
+    return sp.csr_matrix((1.0 / count[rows], (rows, cols)), shape=(m_t, m_s))
+
+
+def map_face_field(correspondence: sp.csr_matrix, field: np.ndarray) -> np.ndarray:
+    """A per-face quantity of the source averaged onto the target faces.
+
+    Parameters
+    ----------
+    correspondence : (m_t, m_s) sparse averaging operator from :func:`compatible_faces`
+    field : (m_s, ...) float array, one value (scalar, vector, matrix) per source face
+
+    Returns
+    -------
+    (m_t, ...) float64 array
+    """
+    field = np.asarray(field, dtype=np.float64)
+    if field.shape[:1] != (correspondence.shape[1],):
+        raise InvalidInput(
+            f"field has {field.shape[0] if field.ndim else 0} rows, the correspondence "
+            f"expects one per source face ({correspondence.shape[1]})"
+        )
+    flat = field.reshape(len(field), -1)
+    return np.asarray(correspondence @ flat).reshape((correspondence.shape[0],) + field.shape[1:])
+
+
+def map_gradients(correspondence: sp.csr_matrix, gradients: np.ndarray) -> np.ndarray:
+    """Source deformation gradients averaged onto the target faces, every frame.
+
+    Parameters
+    ----------
+    correspondence : (m_t, m_s) sparse averaging operator from :func:`compatible_faces`
+    gradients : (k, m_s, 3, 3) float array
+
+    Returns
+    -------
+    (k, m_t, 3, 3) float64 array
+    """
+    if gradients.ndim != 4 or gradients.shape[2:] != (3, 3):
+        raise InvalidInput(f"gradients have shape {gradients.shape}, expected (k, m, 3, 3)")
+    per_face = np.moveaxis(gradients, 1, 0)
+    return np.moveaxis(map_face_field(correspondence, per_face), 0, 1)
