@@ -50,15 +50,18 @@ def first_nonfinite(array: np.ndarray) -> tuple[int, ...] | None:
     return tuple(int(i) for i in np.unravel_index(int(np.argmax(bad)), array.shape))
 
 
-def check_claimed_size(path: PathLike, field: str, claimed: int, available: int) -> None:
+def check_claimed_size(
+    path: PathLike, field: str, claimed: int, available: int, unit: str = "bytes"
+) -> None:
     """Reject a header whose counts need more bytes than the file has, before allocating.
 
     Parameters
     ----------
     path : the file, for the message
     field : str, the header field(s) making the claim
-    claimed : int, bytes (or tokens) the header's counts need at least
-    available : int, bytes (or tokens) the file holds after the header
+    claimed : int, units the header's counts need at least
+    available : int, units the file holds after the header
+    unit : str, what is counted ("bytes", or "values" for text bodies)
 
     Raises
     ------
@@ -67,7 +70,7 @@ def check_claimed_size(path: PathLike, field: str, claimed: int, available: int)
     """
     if claimed > available:
         raise InvalidInput(
-            f"{path}: header field {field}: needs at least {claimed} bytes but the file "
+            f"{path}: header field {field}: needs at least {claimed} {unit} but the file "
             f"holds {available} after its header (truncated file or wrong count)"
         )
 

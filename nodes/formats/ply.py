@@ -179,6 +179,7 @@ class _Body:
 
     path: PathLike
     length: int  # units in the body
+    unit: str  # what a unit is, for messages
 
     def units(self, dtype: np.dtype) -> int:
         raise NotImplementedError
@@ -212,12 +213,12 @@ class _Body:
                         for p in element.properties)
             check_claimed_size(self.path, f"'element {element.name} {element.size}' "
                                f"(header line {element.header_line})",
-                               element.size * least, self.length - position)
+                               element.size * least, self.length - position, self.unit)
             starts, position = self._row_starts(element, position)
             columns[element.name], _ = self._walk(element, starts)
         if position != self.length:
             raise InvalidInput(
-                f"{self.path}: {self.length - position} units of data after the last element "
+                f"{self.path}: {self.length - position} {self.unit} after the last element "
                 f"({self.where(position)}): the header's counts do not match the body"
             )
         return columns
@@ -306,6 +307,7 @@ class _Body:
 class _BinaryBody(_Body):
     def __init__(self, data: bytes, offset: int, path: PathLike) -> None:
         self.path = path
+        self.unit = "bytes"
         self.length = len(data) - offset
         # Eight zero bytes of padding let a value be read at any offset up to the end.
         self.buf = np.frombuffer(data[offset:] + bytes(8), dtype=np.uint8)
@@ -327,6 +329,7 @@ class _BinaryBody(_Body):
 class _AsciiBody(_Body):
     def __init__(self, data: bytes, offset: int, path: PathLike) -> None:
         self.path = path
+        self.unit = "values"
         self.tokens = tokenize(data[offset:], path, comments=False)
         self.length = len(self.tokens)
         self.header_lines = data[:offset].count(b"\n")
