@@ -42,6 +42,10 @@ from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.gradients import degenerate_faces
 from animsynth.nodes.mesh import check_mesh, face_areas
 
+# Distances to a component's centroid that agree to this many digits, relative
+# to the component's size, count as ties when choosing default anchors.
+_TIE_DIGITS = 9
+
 
 def gradient_operator(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
     """The vertex-only deformation-gradient operator G of a rest mesh.
@@ -130,7 +134,13 @@ def default_anchors(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
         axis=1,
     ) / sizes
     distance = np.linalg.norm(vertices[used] - centroids[label], axis=1)
-    order = np.lexsort((distance, label))
+    # Symmetric meshes have many vertices equally near the centroid; rounding
+    # the distance relative to the component's size makes such ties exact, so
+    # they go to the lowest vertex id whatever the mesh's units.
+    extent = np.zeros(count)
+    np.maximum.at(extent, label, distance)
+    relative = np.round(distance / np.where(extent > 0, extent, 1.0)[label], _TIE_DIGITS)
+    order = np.lexsort((used, relative, label))
     first = np.flatnonzero(np.diff(label[order], prepend=-1))
     return used[order[first]].astype(np.int64)
 

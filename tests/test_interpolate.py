@@ -1,0 +1,109 @@
+"""Blending and compounding gradients through their polar factors (section 3.2.2)."""
+
+import numpy as np
+import pytest
+
+from animsynth.nodes.errors import InvalidInput
+from animsynth.nodes.gradients import PolarGradients
+from animsynth.nodes.interpolate import blend_gradients, compound_gradients
+from animsynth.nodes.rotations import axis_angle_quaternions, matrices_from_quaternions
+
+Z = np.array([0.0, 0.0, 1.0])
+
+
+def rotations_about_z(angles) -> np.ndarray:
+    """(k, m, 3, 3) rotations about z by angles of shape (k, m)."""
+    return matrices_from_quaternions(axis_angle_quaternions(Z, np.asarray(angles, dtype=float)))
+
+
+def angle_about_z(matrices: np.ndarray) -> np.ndarray:
+    return np.arctan2(matrices[..., 1, 0], matrices[..., 0, 0])
+
+
+def random_polar(k: int, m: int, seed: int) -> PolarGradients:
+    rng = np.random.default_rng(seed)
+    return PolarGradients.from_matrices(np.eye(3) + 0.4 * rng.normal(size=(k, m, 3, 3)))
+
+
+def test_weights_zero_and_one_return_the_inputs_bitwise():
+    base, layer = random_polar(3, 6, seed=0), random_polar(3, 6, seed=1)
+    weights = np.array([0.0, 1.0, 0.5, 0.0, 1.0, 0.25])
+    blended = blend_gradients(base, layer, weights)
+    for field in ("matrices", "rotations", "stretches"):
+        result = getattr(blended, field)
+        assert np.array_equal(result[:, [0, 3]], getattr(base, field)[:, [0, 3]])
+        assert np.array_equal(result[:, [1, 4]], getattr(layer, field)[:, [1, 4]])
+    assert not np.allclose(blended.matrices[:, 2], base.matrices[:, 2])
+
+
+def test_blending_rotations_interpolates_the_angle_without_shrinking():
+    base = PolarGradients.from_matrices(rotations_about_z(np.zeros((2, 3))))
+    layer = PolarGradients.from_matrices(rotations_about_z(np.full((2, 3), np.pi / 2)))
+    blended = blend_gradients(base, layer, np.array([0.25, 0.5, 0.75]))
+    assert np.allclose(angle_about_z(blended.matrices), [np.pi / 8, np.pi / 4, 3 * np.pi / 8])
+    assert np.allclose(np.linalg.det(blended.matrices), 1.0)
+    # the linear blend a naive implementation would give shrinks the face
+    assert np.linalg.det(0.5 * (base.matrices + layer.matrices))[0, 1] < 0.99
+
+
+def test_blending_stretches_is_linear():
+    base = PolarGradients.from_matrices(np.broadcast_to(np.diag([1.0, 2, 3]), (1, 1, 3, 3)))
+    layer = PolarGradients.from_matrices(np.broadcast_to(np.diag([3.0, 2, 1]), (1, 1, 3, 3)))
+    blended = blend_gradients(base, layer, np.array([0.25]))
+    assert np.allclose(blended.matrices[0, 0], np.diag([1.5, 2, 2.5]))
+
+
+def test_negated_quaternion_takes_the_short_way():
+    base = PolarGradients.from_matrices(rotations_about_z(np.zeros((1, 1))))
+    layer = PolarGradients.from_matrices(rotations_about_z(np.full((1, 1), 0.6)))
+    negated = PolarGradients(layer.matrices, -layer.rotations, layer.stretches)
+    weights = np.array([0.5])
+    short = blend_gradients(base, layer, weights).matrices
+    assert np.allclose(blend_gradients(base, negated, weights).matrices, short)
+    assert np.allclose(angle_about_z(short), 0.3)
+
+
+def test_reflected_gradient_blends_through_a_flattened_face():
+    base = PolarGradients.identity(1, 1)
+    layer = PolarGradients.from_matrices(np.diag([1.0, 1.0, -1.0])[None, None])
+    blended = blend_gradients(base, layer, np.array([0.5]))
+    assert np.allclose(blended.matrices[0, 0], np.diag([1.0, 1.0, 0.0]))
+    assert np.allclose(matrices_from_quaternions(blended.rotations), np.eye(3))
+
+
+def test_compounding_onto_rest_pose_equals_blending_with_identity():
+    layer = random_polar(2, 5, seed=3)
+    weights = np.array([0.0, 0.2, 0.5, 0.9, 1.0])
+    compounded = compound_gradients(np.broadcast_to(np.eye(3), (2, 5, 3, 3)), layer, weights)
+    blended = blend_gradients(PolarGradients.identity(2, 5), layer, weights)
+    assert np.allclose(compounded, blended.matrices, atol=1e-14)
+
+
+def test_compounding_two_rotations_about_one_axis_adds_their_angles():
+    base = rotations_about_z(np.full((1, 3), 0.3))
+    layer = PolarGradients.from_matrices(rotations_about_z(np.full((1, 3), 0.5)))
+    compounded = compound_gradients(base, layer, np.array([0.0, 0.5, 1.0]))
+    assert np.allclose(angle_about_z(compounded), [0.3, 0.55, 0.8])
+    assert np.array_equal(compounded[:, 0], base[:, 0])
+
+
+def test_compound_applies_the_layer_first_in_the_rest_frame():
+    base = rotations_about_z(np.full((1, 1), np.pi / 2))
+    stretch = np.diag([2.0, 1.0, 1.0])
+    layer = PolarGradients.from_matrices(stretch[None, None])
+    compounded = compound_gradients(base, layer, np.array([1.0]))
+    assert np.allclose(compounded[0, 0], base[0, 0] @ stretch)
+
+
+@pytest.mark.parametrize("weights", [np.array([0.5, 0.5]), np.array([0.5, 1.5, 0.0])])
+def test_bad_weights_are_rejected(weights):
+    base, layer = random_polar(1, 3, seed=4), random_polar(1, 3, seed=5)
+    with pytest.raises(InvalidInput, match="weight"):
+        blend_gradients(base, layer, weights)
+    with pytest.raises(InvalidInput, match="weight"):
+        compound_gradients(base.matrices, layer, weights)
+
+
+def test_mismatched_frames_are_rejected():
+    with pytest.raises(InvalidInput, match="frames and faces"):
+        blend_gradients(random_polar(2, 3, seed=6), random_polar(3, 3, seed=7), np.zeros(3))

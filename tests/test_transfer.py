@@ -1,0 +1,165 @@
+"""Deformation transfer (Eq. 6): the vertex-only least-squares solve."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from animsynth.nodes.errors import InvalidInput
+from animsynth.nodes.gradients import deformation_gradients
+from animsynth.nodes.mesh import bounding_box_diagonal
+from animsynth.nodes.transfer import (
+    DeformationTransfer,
+    default_anchors,
+    gradient_operator,
+    vertex_components,
+)
+from synthetic import bending_tube, icosphere
+
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+def self_transfer_error(vertices, faces, frames, anchors=None) -> float:
+    """Largest vertex error, over the bbox diagonal, of transferring frames onto their own mesh."""
+    solver = DeformationTransfer(vertices, faces, anchors)
+    gradients = deformation_gradients(vertices, faces, frames)
+    result = solver.solve(gradients, frames[:, solver.anchors])
+    return float(np.abs(result - frames).max() / bounding_box_diagonal(vertices))
+
+
+def test_gradient_operator_maps_deformed_vertices_to_in_plane_gradient():
+    mesh = icosphere(1)
+    rng = np.random.default_rng(0)
+    deformed = mesh.vertices + 0.2 * rng.normal(size=mesh.vertices.shape)
+    stacked = gradient_operator(mesh.vertices, mesh.faces) @ deformed  # (3 m, 3)
+    gradients = np.swapaxes(stacked.reshape(-1, 3, 3), -1, -2)
+    v = mesh.vertices[mesh.faces]
+    w = deformed[mesh.faces]
+    rest_edges = np.stack([v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]], axis=-1)
+    deformed_edges = np.stack([w[:, 1] - w[:, 0], w[:, 2] - w[:, 0]], axis=-1)
+    assert np.allclose(gradients @ rest_edges, deformed_edges, atol=1e-12)
+    normals = np.cross(rest_edges[..., 0], rest_edges[..., 1])
+    assert np.allclose(np.einsum("mij,mj->mi", gradients, normals), 0, atol=1e-12)
+
+
+def test_transfer_onto_own_reference_reproduces_every_frame():
+    tube = bending_tube(n_frames=5, n_along=16, n_around=10)
+    mesh, frames = tube.animation.reference, tube.animation.frames
+    assert self_transfer_error(mesh.vertices, mesh.faces, frames) <= 1e-9
+
+
+def test_transfer_scales_with_the_mesh():
+    tube = bending_tube(n_frames=3, n_along=12, n_around=8)
+    mesh, frames = tube.animation.reference, tube.animation.frames
+    gradients = deformation_gradients(mesh.vertices, mesh.faces, frames)
+    gradients[:, ::7] = np.diag([1.3, 0.7, 1.0])  # not reproducible exactly
+    small = DeformationTransfer(mesh.vertices, mesh.faces).solve(gradients)
+    big = DeformationTransfer(1000 * mesh.vertices, mesh.faces).solve(gradients)
+    assert np.allclose(big, 1000 * small, rtol=0, atol=1e-9 * 1000)
+
+
+def test_identity_gradients_give_the_reference_back():
+    mesh = icosphere(2)
+    solver = DeformationTransfer(mesh.vertices, mesh.faces)
+    result = solver.solve(np.broadcast_to(np.eye(3), (2, mesh.n_faces, 3, 3)))
+    assert np.allclose(result, mesh.vertices, atol=1e-12)
+
+
+def test_anchors_are_placed_exactly_and_translate_the_result():
+    mesh = icosphere(2)
+    solver = DeformationTransfer(mesh.vertices, mesh.faces, anchors=np.array([7]))
+    shift = np.array([[0.5, -1.0, 2.0]])
+    result = solver.solve(np.broadcast_to(np.eye(3), (1, mesh.n_faces, 3, 3)),
+                          mesh.vertices[[7]] + shift)
+    assert np.allclose(result[0], mesh.vertices + shift, atol=1e-12)
+
+
+def test_degenerate_target_face_gets_no_weight_and_no_nan():
+    tube = bending_tube(n_frames=2, n_along=10, n_around=8)
+    mesh, frames = tube.animation.reference, tube.animation.frames
+    # a zero-area sliver on an existing edge and a duplicate (unreferenced) vertex
+    n = mesh.n_vertices
+    vertices = np.concatenate([mesh.vertices, mesh.vertices[[0]]])
+    faces = np.concatenate([mesh.faces, [[mesh.faces[0, 0], mesh.faces[0, 1], n]]])
+    frames = np.concatenate([frames, frames[:, [0]]], axis=1)
+    solver = DeformationTransfer(vertices, faces)
+    gradients = deformation_gradients(vertices, faces, frames)
+    gradients[:, -1] = 1e6  # must not matter
+    result = solver.solve(gradients, frames[:, solver.anchors])
+    assert np.isfinite(result).all()
+    assert np.abs(result[:, :n] - frames[:, :n]).max() <= 1e-9 * bounding_box_diagonal(vertices)
+    assert np.array_equal(result[:, n], np.broadcast_to(vertices[n], (2, 3)))
+
+
+def test_unreferenced_vertex_keeps_its_reference_position():
+    mesh = icosphere(1)
+    vertices = np.concatenate([mesh.vertices, [[5.0, 5.0, 5.0]]])
+    solver = DeformationTransfer(vertices, mesh.faces)
+    result = solver.solve(np.broadcast_to(2 * np.eye(3), (1, mesh.n_faces, 3, 3)))
+    assert np.array_equal(result[0, -1], [5.0, 5.0, 5.0])
+
+
+def two_spheres():
+    mesh = icosphere(1)
+    vertices = np.concatenate([mesh.vertices, mesh.vertices + [3.0, 0.0, 0.0]])
+    faces = np.concatenate([mesh.faces, mesh.faces + mesh.n_vertices])
+    return vertices, faces
+
+
+def test_every_connected_component_gets_a_default_anchor_nearest_its_centroid():
+    vertices, faces = two_spheres()
+    count, labels = vertex_components(len(vertices), faces)
+    assert count == 2
+    anchors = default_anchors(vertices, faces)
+    assert sorted(labels[anchors]) == [0, 1]
+    for component, centre in ((0, [0.0, 0, 0]), (1, [3.0, 0, 0])):
+        distance = np.linalg.norm(vertices - centre, axis=1)
+        anchor = anchors[labels[anchors] == component][0]
+        assert np.isclose(distance[anchor], distance[labels == component].min())
+
+
+def test_components_move_independently_with_their_anchors():
+    vertices, faces = two_spheres()
+    rng = np.random.default_rng(2)
+    frames = vertices + 0.05 * rng.normal(size=(3,) + vertices.shape)
+    frames[:, len(vertices) // 2:] += [0.0, 4.0, 0.0]
+    assert self_transfer_error(vertices, faces, frames) <= 1e-9
+
+
+def test_a_component_without_anchor_is_rejected():
+    vertices, faces = two_spheres()
+    with pytest.raises(InvalidInput, match="1 of 2 connected components have no anchor"):
+        DeformationTransfer(vertices, faces, anchors=np.array([0]))
+
+
+@pytest.mark.parametrize(
+    "anchors, message",
+    [([], "no anchor"), ([10_000], "out of range"), ([3, 3], "repeated")],
+)
+def test_unusable_anchors_are_rejected(anchors, message):
+    mesh = icosphere(1)
+    with pytest.raises(InvalidInput, match=message):
+        DeformationTransfer(mesh.vertices, mesh.faces, anchors=np.array(anchors, dtype=int))
+
+
+def test_gradients_of_another_mesh_are_rejected():
+    mesh = icosphere(1)
+    solver = DeformationTransfer(mesh.vertices, mesh.faces)
+    with pytest.raises(InvalidInput, match="expected"):
+        solver.solve(np.zeros((1, mesh.n_faces + 1, 3, 3)))
+    bad = np.broadcast_to(np.eye(3), (1, mesh.n_faces, 3, 3)).copy()
+    bad[0, 0, 0, 0] = np.nan
+    with pytest.raises(InvalidInput, match="NaN"):
+        solver.solve(bad)
+
+
+@pytest.mark.slow
+def test_transfer_reproduces_horse_gallop_onto_itself():
+    path = DATA / "gallop" / "horse-gallop.npz"
+    if not path.exists():
+        pytest.skip(f"real data not found at {path} (../shared/data beside the repo)")
+    data = np.load(path)
+    vertices = data["reference"].astype(np.float64)
+    faces = data["faces"].astype(np.int64)
+    frames = data["frames"].astype(np.float64)
+    assert self_transfer_error(vertices, faces, frames) <= 1e-6
