@@ -1,0 +1,136 @@
+"""Horse -> camel plain deformation transfer against Sumner & Popovic's camels (slow).
+
+Pipeline: warp (section 3.1.2, optionally refined by the closest-point fit),
+correspondence (3.1.3), source gradients averaged onto the camel, everything
+selected (weights 1, no blending), Eq. 6 solved by ``transfer``. Each result
+is compared with the published camel pose after removing both meshes' mean
+translation (the anchor fixes an arbitrary absolute position).
+
+Reference points: two public re-implementations of Sumner's method score a
+mean RMS vertex error of 1.82% and 1.83% of the camel's bounding-box
+diagonal; the better one folds 41 faces a pose on average (normal more than
+90 degrees from the same face of Sumner's camel).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from animsynth.nodes.correspondence import compatible_faces, map_gradients
+from animsynth.nodes.formats.markers import read_markers
+from animsynth.nodes.formats.obj import read_obj
+from animsynth.nodes.gradients import deformation_gradients
+from animsynth.nodes.mesh import bounding_box_diagonal, face_normals
+from animsynth.nodes.transfer import DeformationTransfer
+from animsynth.nodes.warp import warp_meshes
+
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "horse-camel"
+POSES = range(1, 11)
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(
+        not DATA.is_dir(), reason=f"horse-camel data not found at {DATA} (../shared/data)"
+    ),
+]
+
+
+@dataclass(frozen=True)
+class Score:
+    """Per-pose RMS error (% of the camel diagonal) and fold counts."""
+
+    errors: np.ndarray
+    folds: np.ndarray
+
+
+@lru_cache(maxsize=1)
+def _meshes():
+    horse = read_obj(DATA / "horse" / "horse-reference.obj")
+    camel = read_obj(DATA / "camel" / "camel-reference.obj")
+    horse_poses = np.stack([read_obj(DATA / "horse" / f"horse-{i:02d}.obj").vertices for i in POSES])
+    camel_poses = np.stack([read_obj(DATA / "camel" / f"camel-{i:02d}.obj").vertices for i in POSES])
+    return horse, camel, horse_poses, camel_poses
+
+
+@lru_cache(maxsize=1)
+def _transfer() -> DeformationTransfer:
+    _, camel, _, _ = _meshes()
+    return DeformationTransfer(camel.vertices, camel.faces)
+
+
+def transfer_horse_to_camel(n_markers: int, refine: bool) -> np.ndarray:
+    """Camel poses transferred from horse-01..10 with everything selected.
+
+    Returns
+    -------
+    (10, n_camel, 3) float64 array
+    """
+    horse, camel, horse_poses, _ = _meshes()
+    markers = read_markers(DATA / f"markers-horse-camel-{n_markers}.txt")
+    horse_warped, camel_warped = warp_meshes(
+        horse.vertices, horse.faces, camel.vertices, camel.faces, markers, refine=refine
+    )
+    correspondence = compatible_faces(horse_warped, horse.faces, camel_warped, camel.faces)
+    source_gradients = deformation_gradients(horse.vertices, horse.faces, horse_poses)
+    return _transfer().solve(map_gradients(correspondence, source_gradients))
+
+
+def score(result: np.ndarray) -> Score:
+    """Errors and folds of transferred camel poses against Sumner's."""
+    _, camel, _, camel_poses = _meshes()
+    centred = result - result.mean(axis=1, keepdims=True)
+    expected = camel_poses - camel_poses.mean(axis=1, keepdims=True)
+    rms = np.sqrt(np.mean(np.sum((centred - expected) ** 2, axis=-1), axis=1))
+    errors = 100 * rms / bounding_box_diagonal(camel.vertices)
+    folds = np.array([
+        int((np.sum(face_normals(r, camel.faces) * face_normals(e, camel.faces), axis=1) < 0).sum())
+        for r, e in zip(result, camel_poses)
+    ])
+    return Score(errors, folds)
+
+
+@lru_cache(maxsize=None)
+def _scored(n_markers: int, refine: bool) -> tuple[Score, bool]:
+    result = transfer_horse_to_camel(n_markers, refine)
+    return score(result), bool(np.isfinite(result).all())
+
+
+def _report(label: str, s: Score) -> None:
+    print(f"{label}: mean {s.errors.mean():.3f}% per pose {np.round(s.errors, 2).tolist()} "
+          f"folds mean {s.folds.mean():.1f}")
+
+
+@pytest.mark.parametrize("refine", [False, True])
+def test_107_markers_beat_public_reimplementations(refine):
+    s, finite = _scored(107, refine)
+    _report(f"107 markers, refine={refine}", s)
+    assert finite, "an output vertex is NaN or Inf"
+    assert s.errors.mean() < 1.82
+
+
+def test_107_markers_refined_fold_less_than_public_peer():
+    s, _ = _scored(107, True)
+    assert s.folds.mean() < 41
+
+
+def test_17_markers_refined_reach_target_accuracy():
+    s, finite = _scored(17, True)
+    _report("17 markers, refine=True", s)
+    assert finite
+    assert s.errors.mean() < 2.1
+    assert s.folds.mean() < 41
+
+
+def test_17_markers_plain_warp_is_improved_by_refinement():
+    plain, finite = _scored(17, False)
+    _report("17 markers, refine=False", plain)
+    refined, _ = _scored(17, True)
+    assert finite
+    # The paper's warp alone lands near 2.3% with this sparse set; the fit must help.
+    assert plain.errors.mean() < 2.5
+    assert refined.errors.mean() < plain.errors.mean() - 0.2
