@@ -10,20 +10,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats import (
+    dispatch,
     read_animation,
     read_markers,
     read_mesh,
     write_animation,
     write_mesh,
 )
-from animsynth.nodes.formats import dispatch
 from animsynth.nodes.formats.atomic import atomic_write
 from animsynth.nodes.mesh import Animation, Mesh
 
-FLOAT32 = dict(atol=1e-6, rtol=1e-6)
+FLOAT32 = {"atol": 1e-6, "rtol": 1e-6}
 
 
 def cube() -> Mesh:
@@ -133,10 +132,9 @@ def test_mdd_with_blender_exporters_extra_rest_block_drops_it(tmp_path):
 def test_atomic_write_leaves_nothing_when_the_block_fails(tmp_path):
     target = tmp_path / "out.bin"
     target.write_bytes(b"old")
-    with pytest.raises(RuntimeError):
-        with atomic_write(target) as file:
-            file.write(b"partial")
-            raise RuntimeError("disk full")
+    with pytest.raises(RuntimeError), atomic_write(target) as file:
+        file.write(b"partial")
+        raise RuntimeError("disk full")
     assert target.read_bytes() == b"old"
     assert [p.name for p in tmp_path.iterdir()] == ["out.bin"]
 
@@ -372,15 +370,15 @@ def test_npz_animation_with_fps_and_mesh_from_it(tmp_path):
 
 
 @pytest.mark.parametrize("arrays, message", [
-    (dict(reference=np.zeros((8, 3)), faces=cube().faces), r"has no array 'frames' \(it has: "),
-    (dict(reference=np.zeros((8, 3)), faces=cube().faces, frames=np.zeros((2, 7, 3))),
+    ({"reference": np.zeros((8, 3)), "faces": cube().faces}, r"has no array 'frames' \(it has: "),
+    ({"reference": np.zeros((8, 3)), "faces": cube().faces, "frames": np.zeros((2, 7, 3))},
      r"array 'frames': has shape \(2, 7, 3\), expected \(\*, 8, 3\)"),
-    (dict(reference=cube().vertices, faces=cube().faces,
-          frames=np.where(np.arange(48).reshape(2, 8, 3) == 40, np.inf, 0.0)),
+    ({"reference": cube().vertices, "faces": cube().faces,
+          "frames": np.where(np.arange(48).reshape(2, 8, 3) == 40, np.inf, 0.0)},
      r"array 'frames': frame 1, vertex 5 has a NaN or Inf"),
-    (dict(reference=cube().vertices, faces=cube().faces.astype(float), frames=np.zeros((1, 8, 3))),
+    ({"reference": cube().vertices, "faces": cube().faces.astype(float), "frames": np.zeros((1, 8, 3))},
      r"array 'faces': has dtype float64"),
-    (dict(reference=cube().vertices, faces=np.array([object()] * 3), frames=np.zeros((1, 8, 3))),
+    ({"reference": cube().vertices, "faces": np.array([object()] * 3), "frames": np.zeros((1, 8, 3))},
      r"array 'faces': has dtype object"),
 ])
 def test_npz_errors_name_file_and_array(tmp_path, arrays, message):
@@ -455,8 +453,8 @@ def test_markers_with_comments(tmp_path):
 
 
 @pytest.mark.parametrize("text, kwargs, message", [
-    ("0 5\n1 9\n", dict(n_target=8), r"line 2: target vertex 9 out of range for 8 target"),
-    ("0 5\n8 1\n", dict(n_source=8), r"line 2: source vertex 8 out of range for 8 source"),
+    ("0 5\n1 9\n", {"n_target": 8}, r"line 2: target vertex 9 out of range for 8 target"),
+    ("0 5\n8 1\n", {"n_source": 8}, r"line 2: source vertex 8 out of range for 8 source"),
     ("0 5\n-1 1\n", {}, r"line 2: source vertex -1 out of range"),
     ("0 5\n1 2 3\n", {}, r"line 2: expected 'source_vertex target_vertex', found 3"),
     ("0 5\n1 x\n", {}, r"line 2: vertex index 'x' is not a valid number"),

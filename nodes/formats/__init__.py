@@ -28,4 +28,4 @@ from animsynth.nodes.formats.dispatch import (
     write_mesh,
 )
 
-__all__ = ["read_mesh", "read_animation", "read_markers", "write_mesh", "write_animation"]
+__all__ = ["read_animation", "read_markers", "read_mesh", "write_animation", "write_mesh"]

@@ -21,7 +21,6 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats.common import PathLike
 from animsynth.nodes.formats.gltf import read_glb, write_glb
@@ -39,7 +38,7 @@ from animsynth.nodes.formats.pointcache import read_mdd, read_pc2, write_mdd, wr
 from animsynth.nodes.formats.sequence import is_sequence_path, read_sequence, write_sequence
 from animsynth.nodes.mesh import Animation, Mesh
 
-__all__ = ["read_mesh", "read_animation", "read_markers", "write_mesh", "write_animation"]
+__all__ = ["read_animation", "read_markers", "read_mesh", "write_animation", "write_mesh"]
 
 MESH_READERS: dict[str, Callable[[PathLike], Mesh]] = {
     ".obj": read_obj, ".ply": read_ply, ".off": read_off, ".npz": read_mesh_npz,

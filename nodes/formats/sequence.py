@@ -24,10 +24,10 @@ from __future__ import annotations
 import glob
 import os
 import re
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats.atomic import staging_folder
 from animsynth.nodes.formats.common import PathLike, check_animation_to_write
@@ -37,6 +37,7 @@ MESH_SUFFIXES = (".obj", ".ply")
 _GLOB_CHARS = re.compile(r"[*?\[]")
 _FRAME_RUN = re.compile(r"#+")
 _REFERENCE = "reference"
+MeshReader = Callable[[PathLike], Mesh]
 
 
 def is_sequence_path(path: PathLike) -> bool:
@@ -118,7 +119,9 @@ def natural_key(path: PathLike) -> list:
     return [(0, int(p), "") if p.isdigit() else (1, 0, p) for p in parts]
 
 
-def _reference(candidates: list[Path], reference, read_mesh) -> tuple[Mesh | None, Path | None]:
+def _reference(
+    candidates: list[Path], reference: Mesh | PathLike | None, read_mesh: MeshReader
+) -> tuple[Mesh | None, Path | None]:
     """The reference mesh (None: use the first frame) and the candidate file it came from."""
     if isinstance(reference, Mesh):
         return reference, None
@@ -130,7 +133,7 @@ def _reference(candidates: list[Path], reference, read_mesh) -> tuple[Mesh | Non
     return None, None
 
 
-def _frame(file: Path, reference: Mesh, read_mesh) -> np.ndarray:
+def _frame(file: Path, reference: Mesh, read_mesh: MeshReader) -> np.ndarray:
     """(n, 3) positions of one frame file, checked against the reference's connectivity."""
     mesh = read_mesh(file)
     if mesh.n_vertices != reference.n_vertices:
