@@ -286,6 +286,15 @@ def test_ply_ascii_with_polygons_and_vertex_index_name(tmp_path):
     assert mesh.faces.tolist() == PLY_TRIANGLES
 
 
+def test_ply_ascii_mixed_polygons_with_float_face_property(tmp_path):
+    text = ("ply\nformat ascii 1.0\nelement vertex 5\nproperty float x\nproperty float y\n"
+            "property float z\nelement face 3\nproperty float quality\n"
+            "property list uchar int vertex_indices\nend_header\n"
+            + "".join(f"{x} {y} {z}\n" for x, y, z in PLY_VERTICES)
+            + "".join(f"0.25 {len(p)} {' '.join(map(str, p))}\n" for p in PLY_POLYGONS))
+    assert read_mesh(write_text(tmp_path / "q.ply", text)).faces.tolist() == PLY_TRIANGLES
+
+
 def ply_ascii_triangle(vertex_count: int = 3, face_count: int = 1, body: str | None = None) -> str:
     return ("ply\nformat ascii 1.0\n"
             f"element vertex {vertex_count}\nproperty float x\nproperty float y\nproperty float z\n"
@@ -302,6 +311,10 @@ def ply_ascii_triangle(vertex_count: int = 3, face_count: int = 1, body: str | N
     (ply_ascii_triangle(body="0 0 0\n1 0 x\n0 1 0\n3 0 1 2\n"), r"line 2: value 'x' is not"),
     (ply_ascii_triangle(body="0 0 0\n1 0 inf\n0 1 0\n3 0 1 2\n"), r"'vertex' row 1 \(line 11\): NaN or Inf"),
     (ply_ascii_triangle(body="0 0 0\n1 0 0\n0 1 0\n2 0 1\n"), r"row 0 .*needs at least 3 corners"),
+    (ply_ascii_triangle(body="0 0 0\n1 0 0\n0 1 0\n3 0 1.5 2\n"),
+     r"line 13: expected an integer, found 1.5"),
+    (ply_ascii_triangle(body="0 0 0\n1 0 0\n0 1 0\n3.0001 0 1 2\n"),
+     r"line 13: expected an integer, found 3.0001"),
     (ply_ascii_triangle().replace("float z", "flaot z"), r"header line 6 .*unknown property type"),
     (ply_ascii_triangle().replace("end_header", "end"), r"no 'end_header'"),
     ("plx\n", r"not a PLY file"),

@@ -191,6 +191,9 @@ class _Body:
         """A human location of a unit offset, for messages."""
         raise NotImplementedError
 
+    def check_integers(self, offsets: np.ndarray) -> None:
+        """Reject non-integer values where integers belong (only text bodies can hold them)."""
+
     def read_elements(self, elements: list[_Element]) -> dict[str, list]:
         """Offsets (and list lengths) of every property of every row of every element.
 
@@ -215,6 +218,9 @@ class _Body:
                                element.size * least, self.length - position, self.unit)
             starts, position = self._row_starts(element, position)
             columns[element.name], _ = self._walk(element, starts)
+            for prop, (items, _) in zip(element.properties, columns[element.name]):
+                if prop.count is not None:
+                    self.check_integers(items - self.units(prop.count))
         if position != self.length:
             raise InvalidInput(
                 f"{self.path}: {self.length - position} {self.unit} after the last element "
@@ -339,13 +345,14 @@ class _AsciiBody(_Body):
         return 1
 
     def read(self, offsets: np.ndarray, dtype: np.dtype) -> np.ndarray:
-        values = self.values[np.minimum(offsets, self.length)]
-        if dtype.kind in "iu":
-            fractional = np.flatnonzero(values != np.floor(values))
-            if len(fractional):
-                raise InvalidInput(f"{self.path}: {self.where(int(offsets[fractional[0]]))}: "
-                                   f"expected an integer, found {values[fractional[0]]}")
-        return values
+        return self.values[np.minimum(offsets, self.length)]
+
+    def check_integers(self, offsets: np.ndarray) -> None:
+        values = self.read(offsets, np.dtype(np.int64))
+        fractional = np.flatnonzero(values != np.floor(values))
+        if len(fractional):
+            raise InvalidInput(f"{self.path}: {self.where(int(offsets[fractional[0]]))}: "
+                               f"expected an integer, found {values[fractional[0]]}")
 
     def where(self, offset: int) -> str:
         if offset >= self.length:
@@ -394,6 +401,7 @@ def _face_triangles(body: _Body, element: _Element, columns: list, n_vertices: i
                            f": needs at least 3 corners, has {sizes[row]}")
     polygon, within = ragged_positions(sizes)
     item_offsets = offsets[polygon] + within * body.units(prop.item)
+    body.check_integers(item_offsets)
     corners = body.read(item_offsets, prop.item).astype(np.int64)
     bad = np.flatnonzero((corners < 0) | (corners >= n_vertices))
     if len(bad):
