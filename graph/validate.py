@@ -112,7 +112,7 @@ def param_problems(spec: NodeSpec, base_dir: Path, only: str | None = None) -> l
                                     + f"; it has {sorted(node_type.params) or 'none'}"))
             continue
         message = param.check(value)
-        if message is None and param.kind == "path":
+        if message is None and param.kind == "path" and value is not None:
             message = missing_path(value, base_dir)
         if message:
             problems.append(Problem(f"{where}.{name}", message))

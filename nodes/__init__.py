@@ -7,3 +7,5 @@ from animsynth.nodes.errors import InvalidInput
 from animsynth.graph.errors import treat_as_input_error
 
 treat_as_input_error(InvalidInput)
+
+from animsynth.nodes import io  # noqa: E402,F401  (registers the node types)

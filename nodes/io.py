@@ -1,0 +1,129 @@
+"""Loading and saving: meshes, animations and markers in and out of a graph (SPEC 4).
+
+Loaders key on their file's content (the engine hashes ``path``
+parameters), so editing an input file recomputes exactly what depends on it.
+Savers write atomically where the graph says and return the path written.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from animsynth.graph import In, Node, Out, Param, register, types
+from animsynth.nodes.errors import InvalidInput
+from animsynth.nodes.formats import (
+    read_animation, read_markers, read_mesh, write_animation, write_mesh,
+)
+from animsynth.nodes.indicator import blue_to_red
+
+
+@register
+class LoadMesh(Node):
+    """Read a triangle mesh: OBJ (vertex order kept exactly), PLY, OFF or NPZ."""
+
+    type_id = "load_mesh"
+    outputs = {"mesh": Out(types.Mesh, doc="the mesh as stored, polygons fan-triangulated")}
+    params = {"path": Param("path", doc="mesh file, relative to the graph file")}
+
+    def compute(self, ctx, path):
+        return read_mesh(path)
+
+
+@register
+class LoadAnimation(Node):
+    """Read an animation: NPZ, a folder or glob of OBJ/PLY frames, or a PC2 cache."""
+
+    type_id = "load_animation"
+    outputs = {"animation": Out(types.Animation, doc="reference mesh and frames"),
+               "mesh": Out(types.Mesh, doc="the reference (rest) mesh alone")}
+    params = {
+        "path": Param("path", doc="NPZ file, frame folder or glob, or PC2 file"),
+        "reference": Param("path", None, doc="rest-pose mesh, for frame folders and PC2"),
+        "fps": Param("float", None, range=(1e-3, 1e4), doc="frames per second "
+                     "(default: the file's, else 24)"),
+    }
+
+    def compute(self, ctx, path, reference, fps):
+        animation = read_animation(path, reference=reference, fps=fps)
+        return {"animation": animation, "mesh": animation.reference}
+
+
+@register
+class LoadMarkers(Node):
+    """Corresponding vertex pairs (source, target), from a text file or inline in the graph."""
+
+    type_id = "load_markers"
+    inputs = {"source": In(types.Mesh, optional=True, doc="checks source indices when given"),
+              "target": In(types.Mesh, optional=True, doc="checks target indices when given")}
+    outputs = {"markers": Out(types.Markers, doc="(p, 2) int pairs, 0-based")}
+    params = {
+        "path": Param("path", None, doc="text file: 'source_vertex target_vertex' a line"),
+        "pairs": Param("list", None, doc="inline pairs [[source, target], ...] instead of a file"),
+    }
+
+    def compute(self, ctx, source, target, path, pairs):
+        n_source = None if source is None else source.n_vertices
+        n_target = None if target is None else target.n_vertices
+        if (path is None) == (pairs is None):
+            raise InvalidInput("set exactly one of 'path' and 'pairs'")
+        if path is not None:
+            return read_markers(path, n_source, n_target)
+        return inline_markers(pairs, n_source, n_target)
+
+
+def inline_markers(pairs: list, n_source: int | None, n_target: int | None) -> np.ndarray:
+    """Marker pairs given in the graph, checked like a marker file.
+
+    Parameters
+    ----------
+    pairs : list of [source_vertex, target_vertex]
+    n_source, n_target : vertex counts to check against, or None
+
+    Returns
+    -------
+    (p, 2) int64 array
+    """
+    try:
+        markers = np.array(pairs, dtype=np.int64).reshape(-1, 2)
+    except (TypeError, ValueError):
+        raise InvalidInput("pairs: expected a list of [source_vertex, target_vertex]") from None
+    if len(markers) == 0 or len(markers) != len(pairs):
+        raise InvalidInput("pairs: expected a non-empty list of [source_vertex, target_vertex]")
+    for column, count, name in ((0, n_source, "source"), (1, n_target, "target")):
+        bad = (markers[:, column] < 0) | (count is not None and markers[:, column] >= count)
+        if np.any(bad):
+            row = int(np.flatnonzero(bad)[0])
+            raise InvalidInput(f"pairs[{row}]: {name} vertex {int(markers[row, column])} "
+                               f"is out of range" + (f" for {count} vertices" if count else ""))
+    return markers
+
+
+@register
+class SaveAnimation(Node):
+    """Write an animation: .npz, .glb (morph targets), .pc2, .mdd, or an OBJ sequence."""
+
+    type_id = "save_animation"
+    inputs = {"animation": In(types.Animation)}
+    outputs = {"file": Out(types.File, doc="the path written")}
+    params = {"path": Param("output_path", doc="file to write; the extension picks the "
+                            "format ('frame_####.obj' writes an OBJ per frame)")}
+
+    def compute(self, ctx, animation, path):
+        write_animation(path, animation)
+        return path
+
+
+@register
+class SaveMesh(Node):
+    """Write a mesh (OBJ, PLY, OFF, NPZ); with a field, a PLY with blue-to-red face colors."""
+
+    type_id = "save_mesh"
+    inputs = {"mesh": In(types.Mesh),
+              "field": In(types.FaceField, optional=True, doc="values in [0, 1] to color faces")}
+    outputs = {"file": Out(types.File, doc="the path written")}
+    params = {"path": Param("output_path", doc="file to write")}
+
+    def compute(self, ctx, mesh, field, path):
+        colors = None if field is None else blue_to_red(field)
+        write_mesh(path, mesh, face_colors=colors)
+        return path

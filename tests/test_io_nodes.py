@@ -1,0 +1,63 @@
+"""The load/save nodes in graphs: reading, inline markers, atomic outputs, file-change keys."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import animsynth.nodes  # noqa: F401
+from animsynth.graph import Graph, GraphError
+from animsynth.nodes.formats import read_animation, write_animation, write_mesh
+from animsynth.nodes.mesh import Animation, Mesh
+from animsynth.runtime import Session
+
+TETRA = Mesh(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]),
+             np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]))
+
+
+def wobble() -> Animation:
+    frames = TETRA.vertices[None] * np.linspace(1, 2, 5)[:, None, None]
+    return Animation(TETRA, frames, fps=12)
+
+
+def test_load_animation_gives_animation_and_reference_mesh_and_save_round_trips(tmp_path):
+    write_animation(tmp_path / "in.npz", wobble())
+    g = Graph(tmp_path)
+    anim = g.add("anim", "load_animation", path="in.npz")
+    g.add("save", "save_animation", animation=anim, path="out.glb")
+    result = Session(g, cache_dir=False).run()
+    assert result.ok
+    np.testing.assert_array_equal(result["anim.mesh"].faces, TETRA.faces)
+    again = read_animation(tmp_path / "out.glb")
+    np.testing.assert_allclose(again.frames, wobble().frames, atol=1e-6)
+    assert result["save"] == str(tmp_path / "out.glb")
+
+
+def test_inline_markers_are_checked_against_the_meshes(tmp_path):
+    write_mesh(tmp_path / "t.obj", TETRA)
+    g = Graph(tmp_path)
+    mesh = g.add("mesh", "load_mesh", path="t.obj")
+    g.add("good", "load_markers", source=mesh, target=mesh, pairs=[[0, 0], [3, 2]])
+    g.add("bad", "load_markers", source=mesh, target=mesh, pairs=[[0, 0], [1, 9]])
+    g.add("neither", "load_markers")
+    result = Session(g, cache_dir=False).run()
+    np.testing.assert_array_equal(result["good"], [[0, 0], [3, 2]])
+    assert result.statuses["bad"] == "failed" and result.failures[0].bad_input
+    messages = {f.node_id: str(f) for f in result.failures}
+    assert "pairs[1]: target vertex 9 is out of range for 4 vertices" in messages["bad"]
+    assert "set exactly one of 'path' and 'pairs'" in messages["neither"]
+
+
+def test_bad_mesh_file_fails_the_loader_with_the_file_and_line(tmp_path):
+    (tmp_path / "bad.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n")
+    g = Graph(tmp_path)
+    g.add("mesh", "load_mesh", path="bad.obj")
+    failure = Session(g, cache_dir=False).run().failures[0]
+    assert failure.bad_input and "bad.obj" in str(failure) and "line 4" in str(failure)
+
+
+def test_missing_input_file_is_a_validation_error(tmp_path):
+    (tmp_path / "eagle.txt").write_text("0 0\n")
+    g = Graph(tmp_path)
+    with pytest.raises(GraphError, match=r"no such file 'eagel.txt' \(did you mean 'eagle.txt'\?\)"):
+        g.add("m", "load_markers", path="eagel.txt")
