@@ -1,0 +1,67 @@
+import numpy as np
+import pytest
+from synthetic import bending_tube, capped_tube
+
+from animsynth.nodes.correspondence import compatible_faces, map_face_field, map_gradients
+from animsynth.nodes.errors import InvalidInput
+
+
+def _sheet(z, flip, n=10):
+    u, v = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n), indexing="ij")
+    vertices = np.stack([u.ravel(), v.ravel(), np.full(n * n, z)], 1)
+    a = (np.arange(n - 1)[:, None] * n + np.arange(n - 1)[None, :]).ravel()
+    faces = np.concatenate([np.stack([a, a + n, a + 1], 1), np.stack([a + 1, a + n, a + n + 1], 1)])
+    return vertices, faces[:, ::-1] if flip else faces
+
+
+def test_a_mesh_corresponds_to_itself_with_rows_summing_to_one():
+    tube = capped_tube()
+    operator = compatible_faces(tube.vertices, tube.faces, tube.vertices, tube.faces)
+    np.testing.assert_allclose(np.asarray(operator.sum(axis=1)).ravel(), 1.0)
+    assert (operator.diagonal() > 0).all()
+    assert operator.getnnz(axis=1).mean() > 1
+
+
+def test_opposite_normals_are_not_compatible():
+    top, top_faces = _sheet(0.0, flip=False)
+    bottom, bottom_faces = _sheet(0.005, flip=True)
+    vertices = np.concatenate([top, bottom])
+    faces = np.concatenate([top_faces, bottom_faces + len(top)])
+    operator = compatible_faces(top, top_faces, vertices, faces, radius=0.1).tocoo()
+    # The flipped sheet lies within the radius but faces away: only its fallback
+    # (one nearest face per row) may point at the top sheet.
+    flipped_rows = operator.row >= len(top_faces)
+    assert operator.getnnz(axis=1)[len(top_faces):].max() == 1
+    assert (operator.getnnz(axis=1)[: len(top_faces)] > 1).all()
+    assert flipped_rows.sum() == len(bottom_faces)
+
+
+def test_far_target_faces_still_get_their_nearest_source_face():
+    source, faces = _sheet(0.0, flip=False)
+    target = source + np.array([0.0, 0.0, 5.0])
+    operator = compatible_faces(source, faces, target, faces)
+    assert (operator.getnnz(axis=1) == 1).all()
+    np.testing.assert_array_equal(operator.tocsr().indices, np.arange(len(faces)))
+
+
+def test_neighbour_cap_and_scale_invariance():
+    tube = capped_tube()
+    capped = compatible_faces(tube.vertices, tube.faces, tube.vertices, tube.faces, radius=0.2, max_neighbours=5)
+    assert capped.getnnz(axis=1).max() <= 5
+    plain = compatible_faces(tube.vertices, tube.faces, tube.vertices, tube.faces, 0.05, 10**4)
+    scaled = compatible_faces(1000 * tube.vertices, tube.faces, 1000 * tube.vertices, tube.faces, 0.05, 10**4)
+    assert (plain != scaled).nnz == 0
+
+
+def test_mapped_gradients_are_row_averages():
+    tube = bending_tube(n_frames=2)
+    mesh = tube.animation.reference
+    operator = compatible_faces(mesh.vertices, mesh.faces, mesh.vertices, mesh.faces)
+    gradients = np.random.default_rng(0).normal(size=(2, mesh.n_faces, 3, 3))
+    mapped = map_gradients(operator, gradients)
+    row = 7
+    members = operator[row].indices
+    np.testing.assert_allclose(mapped[1, row], gradients[1, members].mean(axis=0))
+    np.testing.assert_allclose(map_face_field(operator, np.ones(mesh.n_faces)), 1.0)
+    with pytest.raises(InvalidInput, match="one per source face"):
+        map_face_field(operator, np.ones(3))
