@@ -37,8 +37,6 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components, dijkstra
-
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import (
     SparseCholesky,
@@ -47,6 +45,7 @@ from animsynth.nodes.mesh import (
     face_adjacency,
     face_centroids,
 )
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 KAPPA = 1e4
 

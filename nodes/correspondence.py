@@ -28,10 +28,9 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.spatial import cKDTree
-
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import bounding_box_diagonal, check_mesh, face_centroids, face_normals
+from scipy.spatial import cKDTree
 
 RADIUS = 0.02
 MAX_NEIGHBOURS = 64

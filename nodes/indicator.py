@@ -19,7 +19,6 @@ the animation is scaled.
 from __future__ import annotations
 
 import numpy as np
-
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import face_adjacency
 

@@ -16,11 +16,10 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
-
 from animsynth.nodes.correspondence import map_face_field
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import face_adjacency
+from scipy.sparse.csgraph import connected_components
 
 GAMMA = 0.1
 

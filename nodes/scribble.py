@@ -20,10 +20,9 @@ careless stroke across a joint cannot make the joint copy one side.
 
 from __future__ import annotations
 
-from typing import Iterable, Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
-
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import face_centroids
 

@@ -31,18 +31,16 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
-
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.gradients import degenerate_faces
-from scipy.spatial import cKDTree
-
 from animsynth.nodes.mesh import (
     SparseCholesky,
     bounding_box_diagonal,
     check_mesh,
     vertex_normals,
 )
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 MARKER_WEIGHT = 1e4
 

@@ -18,7 +18,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
 from animsynth.nodes.mesh import Animation, Mesh, edge_face_incidence
 
 

@@ -15,12 +15,11 @@ diagonal; the better one folds 41 faces a pose on average (normal more than
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache, lru_cache
 from pathlib import Path
 
 import numpy as np
 import pytest
-
 from animsynth.nodes.correspondence import compatible_faces, map_gradients
 from animsynth.nodes.formats.markers import read_markers
 from animsynth.nodes.formats.obj import read_obj
@@ -94,7 +93,7 @@ def score(result: np.ndarray) -> Score:
     return Score(errors, folds)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _scored(n_markers: int, refine: bool) -> tuple[Score, bool]:
     result = transfer_horse_to_camel(n_markers, refine)
     return score(result), bool(np.isfinite(result).all())

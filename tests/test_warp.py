@@ -1,11 +1,10 @@
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
-from synthetic import bending_tube, face_like
-
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import bounding_box_diagonal
 from animsynth.nodes.warp import least_squares_mesh, mean_value_laplacian, warp_meshes
+from scipy.spatial import cKDTree
+from synthetic import bending_tube, face_like
 
 
 def test_mean_value_weights_of_equilateral_triangle():
