@@ -5,7 +5,12 @@ Nothing here knows about geometry; node types live in ``animsynth.nodes``.
 
 from animsynth.graph import types
 from animsynth.graph.errors import (
-    GraphError, InputError, NodeFailed, Problem, UnhashableValueError, treat_as_input_error,
+    GraphError,
+    InputError,
+    NodeFailed,
+    Problem,
+    UnhashableValueError,
+    treat_as_input_error,
 )
 from animsynth.graph.fileformat import load_graph, save_graph
 from animsynth.graph.model import Graph, NodeSpec, OutputRef
@@ -13,7 +18,8 @@ from animsynth.graph.node import REQUIRED, Context, In, Node, Out, Param
 from animsynth.graph.registry import register
 
 __all__ = [
-    "types", "GraphError", "InputError", "NodeFailed", "Problem", "UnhashableValueError", "treat_as_input_error",
+    "types", "GraphError", "InputError", "NodeFailed", "Problem", "UnhashableValueError",
+    "treat_as_input_error",
     "load_graph", "save_graph", "Graph", "NodeSpec", "OutputRef", "REQUIRED", "Context",
     "In", "Node", "Out", "Param", "register",
 ]

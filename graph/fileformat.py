@@ -18,8 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from animsynth.graph.errors import GraphError, Problem
-from animsynth.graph.registry import suggest
 from animsynth.graph.model import Graph, NodeSpec
+from animsynth.graph.registry import suggest
 from animsynth.graph.validate import graph_problems, schema_problems
 
 

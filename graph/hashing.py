@@ -25,7 +25,6 @@ from typing import Any
 
 import numpy as np
 import xxhash
-
 from animsynth.graph.errors import UnhashableValueError
 
 

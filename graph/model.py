@@ -21,12 +21,12 @@ from __future__ import annotations
 
 import copy
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import networkx as nx
-
 from animsynth.graph import registry
 from animsynth.graph.errors import GraphError, Problem
 

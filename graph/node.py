@@ -29,8 +29,10 @@ Examples
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any as AnyValue, ClassVar, Iterable
+from typing import Any as AnyValue
+from typing import ClassVar
 
 from animsynth.graph.types import PortType
 
@@ -194,7 +196,7 @@ class Node:
     params: ClassVar[dict[str, Param]] = {}
     cache: ClassVar[str] = "default"
 
-    def compute(self, ctx: "Context", **values: AnyValue) -> AnyValue:
+    def compute(self, ctx: Context, **values: AnyValue) -> AnyValue:
         raise NotImplementedError(f"node type {self.type_id!r} does not define compute")
 
     @classmethod

@@ -17,7 +17,6 @@ from typing import Any
 
 import jsonschema
 import networkx as nx
-
 from animsynth.graph import registry
 from animsynth.graph.errors import Problem
 from animsynth.graph.model import ID_PATTERN, Graph, NodeSpec, OutputRef

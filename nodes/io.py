@@ -8,11 +8,14 @@ Savers write atomically where the graph says and return the path written.
 from __future__ import annotations
 
 import numpy as np
-
 from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats import (
-    read_animation, read_markers, read_mesh, write_animation, write_mesh,
+    read_animation,
+    read_markers,
+    read_mesh,
+    write_animation,
+    write_mesh,
 )
 from animsynth.nodes.indicator import blue_to_red
 

@@ -17,9 +17,10 @@ import os
 import sys
 import time
 import traceback
+from collections.abc import Sequence
 from importlib.metadata import entry_points
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from animsynth.graph import registry
 from animsynth.graph.errors import GraphError

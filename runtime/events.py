@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Callable, TextIO, Union
+from typing import TextIO
 
 STATUSES = ("computed", "cached", "failed", "blocked")
 
@@ -42,7 +43,7 @@ class NodeFinished:
     reason: str = ""
 
 
-Event = Union[NodeStarted, NodeProgress, NodeFinished]
+Event = NodeStarted | NodeProgress | NodeFinished
 Callback = Callable[[Event], None]
 
 

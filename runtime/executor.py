@@ -31,6 +31,7 @@ from animsynth.runtime import codec, scheduler
 from animsynth.runtime.cache import DiskCache, Entry, MemoryCache
 from animsynth.runtime.events import Callback, NodeFinished, NodeProgress, NodeStarted
 
+
 @dataclass(frozen=True)
 class Recipe:
     """What determines a node's outputs, and its key."""

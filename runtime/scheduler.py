@@ -8,7 +8,7 @@ are done, and call the same node runner.
 
 from __future__ import annotations
 
-from typing import Iterable
+from collections.abc import Iterable
 
 import networkx as nx
 

@@ -19,9 +19,10 @@ graph's last run.
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 from animsynth.graph import registry
 from animsynth.graph.errors import GraphError, NodeFailed

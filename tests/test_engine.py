@@ -6,7 +6,6 @@ import json
 
 import numpy as np
 import pytest
-
 import toynodes
 from animsynth.graph import Graph, GraphError, load_graph, save_graph
 from animsynth.graph.errors import UnhashableValueError
