@@ -103,7 +103,7 @@ def deformation_gradients(
     # One frame at a time: its temporaries fit in cache and are reused, where
     # temporaries for all frames at once are k times larger and about three
     # times slower in total.
-    for frame, out in zip(frames, gradients):
+    for frame, out in zip(frames, gradients, strict=True):
         np.matmul(face_frames(frame, faces), rest_inverse, out=out)
     gradients[:, degenerate] = np.eye(3)
     return gradients

@@ -27,6 +27,23 @@ from animsynth.nodes.rotations import matrices_from_quaternions, slerp
 
 _IDENTITY_QUATERNION = np.array([1.0, 0.0, 0.0, 0.0])
 
+# Both kernels work one frame at a time: at the paper's sizes the temporaries
+# of all frames at once are hundreds of megabytes each, and several times
+# slower to fill than the cache-sized ones of a single frame.
+
+
+def _interpolated_polar(
+    start_rotations: np.ndarray,
+    start_stretches: np.ndarray,
+    end_rotations: np.ndarray,
+    end_stretches: np.ndarray,
+    t: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """SLERP of (p, 4) rotations and lerp of (p, 3, 3) stretches by t (p,)."""
+    rotations = slerp(start_rotations, end_rotations, t)
+    stretches = (1.0 - t)[:, None, None] * start_stretches + t[:, None, None] * end_stretches
+    return rotations, stretches
+
 
 def _check_weights(weights: np.ndarray, n_faces: int) -> np.ndarray:
     weights = np.asarray(weights, dtype=np.float64)
@@ -77,20 +94,26 @@ def blend_gradients(
     """
     _check_same_shape(base.matrices.shape[:2], layer.matrices.shape[:2])
     weights = _check_weights(weights, base.n_faces)
-    take_layer = weights == 1
-    matrices = np.where(take_layer[:, None, None], layer.matrices, base.matrices)
-    rotations = np.where(take_layer[:, None], layer.rotations, base.rotations)
-    stretches = np.where(take_layer[:, None, None], layer.stretches, base.stretches)
-
+    full = np.flatnonzero(weights == 1)
     mixed = np.flatnonzero((weights > 0) & (weights < 1))
     t = weights[mixed]
-    q = slerp(base.rotations[:, mixed], layer.rotations[:, mixed], t)
-    s = (1.0 - t)[:, None, None] * base.stretches[:, mixed] + t[:, None, None] * (
-        layer.stretches[:, mixed]
-    )
-    rotations[:, mixed] = q
-    stretches[:, mixed] = s
-    matrices[:, mixed] = matrices_from_quaternions(q) @ s
+    matrices = np.array(base.matrices)
+    rotations = np.array(base.rotations)
+    stretches = np.array(base.stretches)
+    for j in range(base.n_frames):
+        matrices[j, full] = layer.matrices[j, full]
+        rotations[j, full] = layer.rotations[j, full]
+        stretches[j, full] = layer.stretches[j, full]
+        q, s = _interpolated_polar(
+            base.rotations[j, mixed],
+            base.stretches[j, mixed],
+            layer.rotations[j, mixed],
+            layer.stretches[j, mixed],
+            t,
+        )
+        rotations[j, mixed] = q
+        stretches[j, mixed] = s
+        matrices[j, mixed] = matrices_from_quaternions(q) @ s
     return PolarGradients(matrices, rotations, stretches)
 
 
@@ -125,15 +148,14 @@ def compound_gradients(
     base = np.asarray(base, dtype=np.float64)
     _check_same_shape(base.shape[:2], layer.matrices.shape[:2])
     weights = _check_weights(weights, layer.n_faces)
-    result = np.array(base)
-
     full = np.flatnonzero(weights == 1)
-    result[:, full] = base[:, full] @ layer.matrices[:, full]
-
     mixed = np.flatnonzero((weights > 0) & (weights < 1))
     t = weights[mixed]
-    q = slerp(_IDENTITY_QUATERNION, layer.rotations[:, mixed], t)
-    s = t[:, None, None] * layer.stretches[:, mixed]
-    s[..., [0, 1, 2], [0, 1, 2]] += (1.0 - t)[:, None]
-    result[:, mixed] = base[:, mixed] @ (matrices_from_quaternions(q) @ s)
+    result = np.array(base)
+    for j in range(layer.n_frames):
+        result[j, full] = base[j, full] @ layer.matrices[j, full]
+        q, s = _interpolated_polar(
+            _IDENTITY_QUATERNION, np.eye(3), layer.rotations[j, mixed], layer.stretches[j, mixed], t
+        )
+        result[j, mixed] = base[j, mixed] @ (matrices_from_quaternions(q) @ s)
     return result

@@ -42,6 +42,9 @@ _NEWTON_MAX_STEPS = 40
 # Matrices iterated together: small enough that every temporary of a step
 # stays in cache, which halves the time against one pass over all matrices.
 _NEWTON_BLOCK = 4096
+# Matrices decomposed together by :func:`polar_decomposition`, bounding the
+# memory of its temporaries.
+_POLAR_CHUNK = 1 << 16
 # Below this angle (radians, between the two rotations on the 3-sphere) SLERP
 # falls back to normalized linear interpolation, which agrees to O(angle^3).
 _SLERP_MIN_ANGLE = 1e-6
@@ -66,12 +69,17 @@ def matrices_from_quaternions(quaternions: np.ndarray) -> np.ndarray:
     wx, wy, wz = w * xs, w * ys, w * zs
     xx, xy, xz = x * xs, x * ys, x * zs
     yy, yz, zz = y * ys, y * zs, z * zs
-    rows = [
-        [1.0 - (yy + zz), xy - wz, xz + wy],
-        [xy + wz, 1.0 - (xx + zz), yz - wx],
-        [xz - wy, yz + wx, 1.0 - (xx + yy)],
-    ]
-    return np.stack([np.stack(row, axis=-1) for row in rows], axis=-2)
+    matrices = np.empty(q.shape[:-1] + (3, 3))
+    matrices[..., 0, 0] = 1.0 - (yy + zz)
+    matrices[..., 0, 1] = xy - wz
+    matrices[..., 0, 2] = xz + wy
+    matrices[..., 1, 0] = xy + wz
+    matrices[..., 1, 1] = 1.0 - (xx + zz)
+    matrices[..., 1, 2] = yz - wx
+    matrices[..., 2, 0] = xz - wy
+    matrices[..., 2, 1] = yz + wx
+    matrices[..., 2, 2] = 1.0 - (xx + yy)
+    return matrices
 
 
 def quaternions_from_matrices(rotations: np.ndarray) -> np.ndarray:
@@ -158,8 +166,10 @@ def slerp(start: np.ndarray, end: np.ndarray, t: np.ndarray | float) -> np.ndarr
     t = np.asarray(t, dtype=np.float64)[..., None]
     flip = np.einsum("...i,...i->...", start, end)[..., None] < 0
     end = np.where(flip, -end, end)
+    difference, total = end - start, end + start
     half_angle = np.arctan2(
-        np.linalg.norm(end - start, axis=-1), np.linalg.norm(end + start, axis=-1)
+        np.sqrt(np.einsum("...i,...i->...", difference, difference)),
+        np.sqrt(np.einsum("...i,...i->...", total, total)),
     )[..., None]
     angle = 2.0 * half_angle
     small = angle < _SLERP_MIN_ANGLE
@@ -167,7 +177,7 @@ def slerp(start: np.ndarray, end: np.ndarray, t: np.ndarray | float) -> np.ndarr
     weight_start = np.where(small, 1.0 - t, np.sin((1.0 - t) * angle) / sin_angle)
     weight_end = np.where(small, t, np.sin(t * angle) / sin_angle)
     q = weight_start * start + weight_end * end
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return q / np.sqrt(np.einsum("...i,...i->...", q, q))[..., None]
 
 
 def _cofactors(x: np.ndarray) -> np.ndarray:
@@ -274,9 +284,17 @@ def polar_decomposition(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         equals D to round-off.
     """
     matrices = np.asarray(matrices, dtype=np.float64)
-    rotations = quaternions_from_matrices(nearest_rotations(matrices))
-    # S from the rotation the quaternion actually encodes, so that R S = D is
-    # exact up to the (round-off) asymmetry removed here.
-    stretches = np.swapaxes(matrices_from_quaternions(rotations), -1, -2) @ matrices
-    stretches = 0.5 * (stretches + np.swapaxes(stretches, -1, -2))
-    return rotations, stretches
+    flat = matrices.reshape(-1, 3, 3)
+    rotations = np.empty((len(flat), 4))
+    stretches = np.empty_like(flat)
+    # In chunks: the conversions' temporaries for all frames of a large mesh
+    # at once would take gigabytes and run several times slower.
+    for start in range(0, len(flat), _POLAR_CHUNK):
+        chunk = slice(start, start + _POLAR_CHUNK)
+        q = quaternions_from_matrices(nearest_rotations(flat[chunk]))
+        # S from the rotation the quaternion actually encodes, so that R S = D
+        # is exact up to the (round-off) asymmetry removed here.
+        s = np.swapaxes(matrices_from_quaternions(q), -1, -2) @ flat[chunk]
+        rotations[chunk] = q
+        stretches[chunk] = 0.5 * (s + np.swapaxes(s, -1, -2))
+    return rotations.reshape(matrices.shape[:-2] + (4,)), stretches.reshape(matrices.shape)
