@@ -20,7 +20,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import face_cross_products
 from animsynth.nodes.rotations import polar_decomposition

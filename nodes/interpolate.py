@@ -20,7 +20,6 @@ passed on bit for bit.
 from __future__ import annotations
 
 import numpy as np
-
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.gradients import PolarGradients
 from animsynth.nodes.rotations import matrices_from_quaternions, slerp

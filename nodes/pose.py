@@ -12,7 +12,6 @@ edited frame is re-solved with the transfer's existing factorization.
 from __future__ import annotations
 
 import numpy as np
-
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.rotations import axis_angle_quaternions, matrices_from_quaternions
 from animsynth.nodes.transfer import DeformationTransfer

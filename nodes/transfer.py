@@ -35,12 +35,11 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from cholespy import CholeskySolverD, MatrixType
-from scipy.sparse.csgraph import connected_components
-
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.gradients import degenerate_faces
 from animsynth.nodes.mesh import check_mesh, face_areas
+from cholespy import CholeskySolverD, MatrixType
+from scipy.sparse.csgraph import connected_components
 
 # Distances to a component's centroid that agree to this many digits, relative
 # to the component's size, count as ties when choosing default anchors.

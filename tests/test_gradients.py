@@ -4,7 +4,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.gradients import PolarGradients, deformation_gradients, face_frames
 from animsynth.nodes.rotations import (

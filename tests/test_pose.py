@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 from animsynth.nodes import transfer
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.pose import pose_rotations, posed_gradients, solve_posed_frame

@@ -4,7 +4,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.gradients import deformation_gradients
 from animsynth.nodes.mesh import bounding_box_diagonal
