@@ -4,7 +4,9 @@ Once :mod:`animsynth.nodes.warp` has brought both meshes into similar
 shapes, a source face is compatible with a target face when their centroids
 are close (within ``radius`` times the bounding-box diagonal of the warped
 target) and their normals are less than 90 degrees apart (so the two sides of
-an armpit do not match). Every target face gets at least one source face: if
+an armpit do not match). A target face whose centroid coincides with a
+compatible source face's (as every face does when a mesh is matched to
+itself) takes that face alone. Every target face gets at least one source face: if
 none is compatible, the nearest source face whose normal passes the test
 (among the few nearest centroids), else simply the nearest.
 
@@ -34,6 +36,9 @@ from scipy.spatial import cKDTree
 
 RADIUS = 0.02
 MAX_NEIGHBOURS = 64
+
+# Centroid distance, relative to the diagonal, below which two faces are the same face.
+EXACT_MATCH = 1e-9
 
 # When no face is within the radius: how many nearest centroids to search for one
 # that passes the normal test before settling for the nearest.
@@ -78,10 +83,11 @@ def compatible_faces(
     tree = cKDTree(source_centroids)
     m_t, m_s = len(target_faces), len(source_faces)
 
+    diagonal = bounding_box_diagonal(target_warped)
     distance, nearest = tree.query(
         target_centroids,
         k=min(max_neighbours, m_s),
-        distance_upper_bound=radius * bounding_box_diagonal(target_warped),
+        distance_upper_bound=radius * diagonal,
         workers=-1,
     )
     distance, nearest = distance.reshape(m_t, -1), nearest.reshape(m_t, -1)
@@ -89,6 +95,10 @@ def compatible_faces(
     nearest = np.where(within, nearest, 0)
     facing = np.einsum("ij,ikj->ik", target_normals, source_normals[nearest]) > 0
     compatible = within & facing
+    # A face that lands exactly on a source face has found its match; averaging its
+    # neighbours in would only blur it (and would break self-transfer).
+    exact = compatible[:, 0] & (distance[:, 0] <= EXACT_MATCH * diagonal)
+    compatible[exact, 1:] = False
     rows, slots = np.nonzero(compatible)
     cols = nearest[rows, slots]
 

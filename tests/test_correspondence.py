@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from animsynth.nodes.correspondence import compatible_faces, map_face_field, map_gradients
 from animsynth.nodes.errors import InvalidInput
 from synthetic import bending_tube, capped_tube
@@ -13,9 +14,20 @@ def _sheet(z, flip, n=10):
     return vertices, faces[:, ::-1] if flip else faces
 
 
-def test_a_mesh_corresponds_to_itself_with_rows_summing_to_one():
+def _nudged(vertices):
+    """The same shape moved by 0.1% of its size: close, but no face coincides."""
+    return vertices + 1e-3 * np.ptp(vertices, axis=0).max()
+
+
+def test_a_mesh_corresponds_to_itself_face_for_face():
     tube = capped_tube()
     operator = compatible_faces(tube.vertices, tube.faces, tube.vertices, tube.faces)
+    assert (operator != sp.identity(tube.faces.shape[0], format="csr")).nnz == 0
+
+
+def test_a_nearby_mesh_averages_several_faces_with_rows_summing_to_one():
+    tube = capped_tube()
+    operator = compatible_faces(tube.vertices, tube.faces, _nudged(tube.vertices), tube.faces)
     np.testing.assert_allclose(np.asarray(operator.sum(axis=1)).ravel(), 1.0)
     assert (operator.diagonal() > 0).all()
     assert operator.getnnz(axis=1).mean() > 1
@@ -24,7 +36,7 @@ def test_a_mesh_corresponds_to_itself_with_rows_summing_to_one():
 def test_opposite_normals_are_not_compatible():
     top, top_faces = _sheet(0.0, flip=False)
     bottom, bottom_faces = _sheet(0.005, flip=True)
-    vertices = np.concatenate([top, bottom])
+    vertices = np.concatenate([_nudged(top), bottom])
     faces = np.concatenate([top_faces, bottom_faces + len(top)])
     operator = compatible_faces(top, top_faces, vertices, faces, radius=0.1).tocoo()
     # The flipped sheet lies within the radius but faces away: only its fallback
@@ -45,17 +57,18 @@ def test_far_target_faces_still_get_their_nearest_source_face():
 
 def test_neighbour_cap_and_scale_invariance():
     tube = capped_tube()
-    capped = compatible_faces(tube.vertices, tube.faces, tube.vertices, tube.faces, radius=0.2, max_neighbours=5)
-    assert capped.getnnz(axis=1).max() <= 5
-    plain = compatible_faces(tube.vertices, tube.faces, tube.vertices, tube.faces, 0.05, 10**4)
-    scaled = compatible_faces(1000 * tube.vertices, tube.faces, 1000 * tube.vertices, tube.faces, 0.05, 10**4)
+    near = _nudged(tube.vertices)
+    capped = compatible_faces(tube.vertices, tube.faces, near, tube.faces, radius=0.2, max_neighbours=5)
+    assert capped.getnnz(axis=1).max() == 5
+    plain = compatible_faces(tube.vertices, tube.faces, near, tube.faces, 0.05, 10**4)
+    scaled = compatible_faces(1000 * tube.vertices, tube.faces, 1000 * near, tube.faces, 0.05, 10**4)
     assert (plain != scaled).nnz == 0
 
 
 def test_mapped_gradients_are_row_averages():
     tube = bending_tube(n_frames=2)
     mesh = tube.animation.reference
-    operator = compatible_faces(mesh.vertices, mesh.faces, mesh.vertices, mesh.faces)
+    operator = compatible_faces(mesh.vertices, mesh.faces, _nudged(mesh.vertices), mesh.faces)
     gradients = np.random.default_rng(0).normal(size=(2, mesh.n_faces, 3, 3))
     mapped = map_gradients(operator, gradients)
     row = 7
