@@ -3,9 +3,22 @@
 Importing this package registers every node type with the engine's catalog.
 """
 
-from animsynth.nodes.errors import InvalidInput
 from animsynth.graph.errors import treat_as_input_error
+from animsynth.nodes.errors import InvalidInput
 
 treat_as_input_error(InvalidInput)
 
-from animsynth.nodes import io  # noqa: E402,F401  (registers the node types)
+# Imported for their node registrations.
+from animsynth.nodes import (  # noqa: E402,F401
+    blend,
+    correspondence,
+    gradients,
+    indicator,
+    interpolate,
+    io,
+    partition,
+    pose,
+    scribble,
+    transfer,
+    warp,
+)

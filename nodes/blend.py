@@ -37,6 +37,8 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+
+from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import (
     SparseCholesky,
@@ -48,6 +50,9 @@ from animsynth.nodes.mesh import (
 from scipy.sparse.csgraph import connected_components, dijkstra
 
 KAPPA = 1e4
+
+# Weights this close to 0 or 1 are the round-off of an exact 0 or 1.
+SNAP = 1e-9
 
 
 def face_graph_laplacian(faces: np.ndarray) -> sp.csr_matrix:
@@ -138,8 +143,8 @@ class PartitionBlend:
             raise InvalidInput(
                 f"selection has shape {selected.shape}, the partition {self.stiff.shape}"
             )
-        rhs = self.kappa * (selected & self.stiff).astype(np.float64)
-        return np.clip(self._solver.solve(rhs), 0.0, 1.0)
+        target = (selected & self.stiff).astype(np.float64)
+        return held_exactly(self._solver.solve(self.kappa * target), self.held, target)
 
 
 def scribble_distance(vertices: np.ndarray, faces: np.ndarray, scribbled: np.ndarray) -> np.ndarray:
@@ -204,4 +209,71 @@ def geodesic_weights(
     far = reach > distance * bounding_box_diagonal(vertices)
     held = scribbled | far
     matrix = smooth_weights_matrix(face_graph_laplacian(faces), held, kappa)
-    return np.clip(SparseCholesky(matrix).solve(kappa * scribbled.astype(np.float64)), 0.0, 1.0)
+    target = scribbled.astype(np.float64)
+    return held_exactly(SparseCholesky(matrix).solve(kappa * target), held, target)
+
+
+def held_exactly(weights: np.ndarray, held: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Solved weights with held faces at exactly their target and the rest in [0, 1].
+
+    The soft constraints of Eq. 5 leave held faces within about 1/kappa of their
+    targets; the paper's weights are exactly 1 and 0 there, and faces of weight
+    exactly 0 or 1 are the ones blending can copy instead of interpolate.
+
+    Parameters
+    ----------
+    weights : (m,) float array, the solution of Eq. 5
+    held : (m,) bool array, softly constrained faces
+    target : (m,) float array, their targets (0 or 1)
+
+    Returns
+    -------
+    (m,) float64 array in [0, 1]; values within ``SNAP`` of 0 or 1 made exact.
+    """
+    weights = np.where(held, target, np.clip(weights, 0.0, 1.0))
+    weights[weights < SNAP] = 0.0
+    weights[weights > 1.0 - SNAP] = 1.0
+    return weights
+
+
+@register
+class BlendSystem(Node):
+    """Eq. 5's system for one partition, factored once and reused by every selection."""
+
+    type_id = "blend_system"
+    inputs = {"mesh": In(types.Mesh, doc="the target"), "partition": In(types.Partition)}
+    outputs = {"system": Out(types.Solver, memory_only=True, doc="the factored Eq. 5")}
+    params = {"kappa": Param("float", KAPPA, range=(1e-6, 1e12), doc="kappa of Eq. 5")}
+
+    def compute(self, ctx, mesh, partition, kappa):
+        return PartitionBlend(mesh.faces, partition.parts, kappa)
+
+
+@register
+class BlendWeights(Node):
+    """Blending weights (3.2.2, Eq. 5): 1 on selected stiff faces, 0 on other stiff faces."""
+
+    type_id = "blend_weights"
+    inputs = {"system": In(types.Solver, doc="from blend_system"),
+              "selection": In(types.Selection, doc="from select")}
+    outputs = {"weights": Out(types.Weights, doc="(m,) in [0, 1], smooth across flexible faces")}
+
+    def compute(self, ctx, system, selection):
+        return system.weights(selection)
+
+
+@register
+class GeodesicWeights(Node):
+    """Weights falling from 1 to 0 over a distance from a scribble (paper section 4, faces)."""
+
+    type_id = "geodesic_weights"
+    inputs = {"mesh": In(types.Mesh), "scribble": In(types.Scribble)}
+    outputs = {"weights": Out(types.Weights, doc="(m,) in [0, 1]")}
+    params = {
+        "distance": Param("float", 0.1, range=(0.0, 10.0),
+                          doc="width of the falloff, as a fraction of the bounding-box diagonal"),
+        "kappa": Param("float", KAPPA, range=(1e-6, 1e12), doc="kappa of Eq. 5"),
+    }
+
+    def compute(self, ctx, mesh, scribble, distance, kappa):
+        return geodesic_weights(mesh.vertices, mesh.faces, scribble, distance, kappa)

@@ -30,8 +30,12 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+
+from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.errors import InvalidInput
+from animsynth.nodes.gradients import PolarGradients
 from animsynth.nodes.mesh import bounding_box_diagonal, check_mesh, face_centroids, face_normals
+from animsynth.nodes.rotations import polar_decomposition
 from scipy.spatial import cKDTree
 
 RADIUS = 0.02
@@ -154,3 +158,74 @@ def map_gradients(correspondence: sp.csr_matrix, gradients: np.ndarray) -> np.nd
         raise InvalidInput(f"gradients have shape {gradients.shape}, expected (k, m, 3, 3)")
     per_face = np.moveaxis(gradients, 1, 0)
     return np.moveaxis(map_face_field(correspondence, per_face), 0, 1)
+
+
+def map_polar_gradients(correspondence: sp.csr_matrix, gradients: PolarGradients) -> PolarGradients:
+    """Source gradients and their polar parts carried onto the target faces.
+
+    A target face with one compatible source face takes that face's gradient
+    and factors as they are; the others average the matrices
+    (:func:`map_gradients`) and decompose the averages.
+
+    Parameters
+    ----------
+    correspondence : (m_t, m_s) sparse averaging operator from :func:`compatible_faces`
+    gradients : PolarGradients, (k, m_s)
+
+    Returns
+    -------
+    PolarGradients, (k, m_t)
+    """
+    csr = sp.csr_matrix(correspondence)
+    if csr.shape[1] != gradients.n_faces:
+        raise InvalidInput(f"the correspondence maps {csr.shape[1]} source faces but the "
+                           f"gradients have {gradients.n_faces}; are they of the same source?")
+    single = np.diff(csr.indptr) == 1
+    source = csr.indices[csr.indptr[:-1][single]]
+    if single.all():
+        return gradients.take_faces(source)
+    averaged = np.flatnonzero(~single)
+    matrices = np.empty((gradients.n_frames, csr.shape[0], 3, 3))
+    rotations = np.empty((gradients.n_frames, csr.shape[0], 4))
+    stretches = np.empty_like(matrices)
+    matrices[:, single] = gradients.matrices[:, source]
+    rotations[:, single] = gradients.rotations[:, source]
+    stretches[:, single] = gradients.stretches[:, source]
+    mean = map_gradients(csr[averaged], gradients.matrices)
+    matrices[:, averaged] = mean
+    rotations[:, averaged], stretches[:, averaged] = polar_decomposition(mean)
+    return PolarGradients(matrices, rotations, stretches)
+
+
+@register
+class Correspondence(Node):
+    """Compatible faces of the warped meshes (3.1.3): close centroids, normals < 90 degrees."""
+
+    type_id = "correspondence"
+    inputs = {"source": In(types.Mesh, doc="the warped source (warp.source)"),
+              "target": In(types.Mesh, doc="the warped target (warp.target)")}
+    outputs = {"correspondence": Out(types.Correspondence,
+                                     doc="(m_target, m_source) averaging operator, rows sum to 1")}
+    params = {
+        "radius": Param("float", RADIUS, range=(0.0, 1.0),
+                        doc="centroid distance, as a fraction of the bounding-box diagonal"),
+        "max_neighbours": Param("int", MAX_NEIGHBOURS, range=(1, 100000),
+                                doc="average at most this many nearest compatible faces"),
+    }
+
+    def compute(self, ctx, source, target, radius, max_neighbours):
+        return compatible_faces(source.vertices, source.faces, target.vertices, target.faces,
+                                radius, max_neighbours)
+
+
+@register
+class MapGradients(Node):
+    """A source animation's deformation gradients carried onto the target's faces."""
+
+    type_id = "map_gradients"
+    inputs = {"gradients": In(types.Gradients, doc="the source's (gradients node)"),
+              "correspondence": In(types.Correspondence)}
+    outputs = {"gradients": Out(types.Gradients, doc="(k, m_target), with polar parts")}
+
+    def compute(self, ctx, gradients, correspondence):
+        return map_polar_gradients(correspondence, gradients)

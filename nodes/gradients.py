@@ -20,6 +20,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from animsynth.graph import In, Node, Out, register, types
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import face_cross_products
 from animsynth.nodes.rotations import polar_decomposition
@@ -162,8 +164,28 @@ class PolarGradients:
     def n_faces(self) -> int:
         return int(self.matrices.shape[1])
 
+    def take_faces(self, indices: np.ndarray) -> PolarGradients:
+        """The faces at ``indices`` ((j,) int array), in that order, every frame."""
+        return PolarGradients(
+            self.matrices[:, indices], self.rotations[:, indices], self.stretches[:, indices]
+        )
+
     def take_frames(self, indices: np.ndarray) -> PolarGradients:
         """The frames at ``indices`` ((j,) int array), e.g. a layer's time mapping."""
         return PolarGradients(
             self.matrices[indices], self.rotations[indices], self.stretches[indices]
         )
+
+
+@register
+class Gradients(Node):
+    """Deformation gradients of every face in every frame, with their polar parts."""
+
+    type_id = "gradients"
+    inputs = {"animation": In(types.Animation, doc="frames over one reference mesh")}
+    outputs = {"gradients": Out(types.Gradients, doc="(k, m) D = R S, decomposed once here")}
+
+    def compute(self, ctx, animation):
+        matrices = deformation_gradients(animation.reference.vertices, animation.reference.faces,
+                                         animation.frames)
+        return PolarGradients.from_matrices(matrices)

@@ -19,6 +19,8 @@ the animation is scaled.
 from __future__ import annotations
 
 import numpy as np
+
+from animsynth.graph import In, Node, Out, register, types
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import face_adjacency
 
@@ -141,3 +143,16 @@ def blue_to_red(values: np.ndarray) -> np.ndarray:
     t = np.clip(np.nan_to_num(np.asarray(values, dtype=float)), 0.0, 1.0)
     stops = np.linspace(0.0, 1.0, len(_RAMP))
     return np.stack([np.interp(t, stops, _RAMP[:, c]) for c in range(3)], axis=1)
+
+
+@register
+class Indicator(Node):
+    """Marker indication (section 3.1.1): how flexible each face is, 0 stiff to 1 flexible."""
+
+    type_id = "indicator"
+    inputs = {"mesh": In(types.Mesh, doc="the animation's reference mesh"),
+              "gradients": In(types.Gradients, doc="its deformation gradients")}
+    outputs = {"flexibility": Out(types.FaceField, doc="(m,) in [0, 1], Eq. 1 averaged")}
+
+    def compute(self, ctx, mesh, gradients):
+        return flexibility(gradients.matrices, mesh.faces)

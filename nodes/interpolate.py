@@ -20,9 +20,11 @@ passed on bit for bit.
 from __future__ import annotations
 
 import numpy as np
+
+from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.gradients import PolarGradients
-from animsynth.nodes.rotations import matrices_from_quaternions, slerp
+from animsynth.nodes.rotations import matrices_from_quaternions, polar_decomposition, slerp
 
 _IDENTITY_QUATERNION = np.array([1.0, 0.0, 0.0, 0.0])
 
@@ -158,3 +160,193 @@ def compound_gradients(
         )
         result[j, mixed] = base[j, mixed] @ (matrices_from_quaternions(q) @ s)
     return result
+
+
+def compound_polar(base: PolarGradients, layer: PolarGradients, weights: np.ndarray) -> PolarGradients:
+    """:func:`compound_gradients` with the result's polar parts, for blending over it.
+
+    Faces of weight 0 keep the base's factors; only the others are decomposed.
+
+    Parameters
+    ----------
+    base, layer : PolarGradients, (k, m)
+    weights : (m,) float array in [0, 1]
+
+    Returns
+    -------
+    PolarGradients, (k, m)
+    """
+    matrices = compound_gradients(base.matrices, layer, weights)
+    changed = np.flatnonzero(np.asarray(weights) > 0)
+    rotations = np.array(base.rotations)
+    stretches = np.array(base.stretches)
+    rotations[:, changed], stretches[:, changed] = polar_decomposition(matrices[:, changed])
+    return PolarGradients(matrices, rotations, stretches)
+
+
+WRAPS = ("clamp", "loop")
+
+
+def layer_length(n_layer: int, start: int, speed: float, wrap: str) -> int:
+    """Output frames a layer needs to play once from ``start`` at ``speed``.
+
+    Parameters
+    ----------
+    n_layer : int, frames of the layer's animation
+    start : int, the output frame where the layer's first frame plays
+    speed : float, layer frames per output frame
+    wrap : "clamp" (hold the last frame) or "loop"
+
+    Returns
+    -------
+    int
+    """
+    # A clamped layer ends on its last frame; a looped one ends where it wraps round.
+    duration = (n_layer - 1) / speed + 1 if wrap == "clamp" else n_layer / speed
+    return start + int(np.ceil(duration - 1e-9))
+
+
+def layer_times(
+    n_output: int, n_layer: int, start: int, speed: float, wrap: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Which layer frames each output frame shows.
+
+    Output frame t shows layer time u = (t - start) speed, between frames
+    ``lower`` and ``upper`` at ``fraction``; before ``start`` the layer is
+    inactive.
+
+    Returns
+    -------
+    active : (n_output,) bool array
+    lower, upper : (n_output,) int64 arrays, layer frames
+    fraction : (n_output,) float64 array in [0, 1), 0 where a frame is shown as it is
+    """
+    if wrap not in WRAPS:
+        raise InvalidInput(f"wrap {wrap!r} is not one of {list(WRAPS)}")
+    time = (np.arange(n_output) - start) * float(speed)
+    active = time >= 0
+    time = np.maximum(time, 0.0)
+    if wrap == "clamp":
+        time = np.minimum(time, n_layer - 1)
+    lower = np.floor(time).astype(np.int64)
+    fraction = time - lower
+    upper = lower + 1
+    if wrap == "loop":
+        lower, upper = lower % n_layer, upper % n_layer
+    else:
+        upper = np.minimum(upper, n_layer - 1)
+    return active, lower, upper, fraction
+
+
+def retimed(gradients: PolarGradients, lower: np.ndarray, upper: np.ndarray,
+            fraction: np.ndarray) -> PolarGradients:
+    """Gradients at fractional frame times, interpolated between neighbouring frames.
+
+    Parameters
+    ----------
+    gradients : PolarGradients, (k, m)
+    lower, upper : (j,) int arrays, frames to interpolate between
+    fraction : (j,) float array in [0, 1), 0 for a frame shown as it is
+
+    Returns
+    -------
+    PolarGradients, (j, m)
+    """
+    result = gradients.take_frames(lower)
+    everywhere = np.ones(gradients.n_faces)
+    for j in np.flatnonzero(fraction > 0):
+        between = blend_gradients(gradients.take_frames(lower[j:j + 1]),
+                                  gradients.take_frames(upper[j:j + 1]), fraction[j] * everywhere)
+        result.matrices[j], result.rotations[j], result.stretches[j] = (
+            between.matrices[0], between.rotations[0], between.stretches[0])
+    return result
+
+
+def held_frames(gradients: PolarGradients, n_frames: int) -> PolarGradients:
+    """The first ``n_frames`` frames, holding the last one when there are fewer."""
+    if gradients.n_frames == n_frames:
+        return gradients
+    return gradients.take_frames(np.minimum(np.arange(n_frames), gradients.n_frames - 1))
+
+
+def apply_layer(base: PolarGradients | None, layer: PolarGradients, weights: np.ndarray,
+                mode: str, start: int = 0, speed: float = 1.0, wrap: str = "clamp",
+                n_frames: int = 0) -> PolarGradients:
+    """One layer of a synthesized animation laid over a base (paper 3.2.2 and section 4).
+
+    Parameters
+    ----------
+    base : PolarGradients, (k_b, m), or None for the rest pose
+    layer : PolarGradients, (k_l, m), a source animation mapped to the target
+    weights : (m,) float array in [0, 1], where the layer applies
+    mode : "blend" (interpolate base and layer) or "compound" (multiply the
+        layer, interpolated with the identity, onto the base)
+    start, speed, wrap : timing, see :func:`layer_times`
+    n_frames : output frames; 0 for as many as the base and the layer need
+
+    Returns
+    -------
+    PolarGradients, (n_frames, m); the base (its last frame held) where the
+    layer is inactive.
+    """
+    if layer.n_faces != len(weights):
+        raise InvalidInput(f"the layer has {layer.n_faces} faces but the weights "
+                           f"{len(weights)}; are both of the same target?")
+    if base is not None and base.n_faces != layer.n_faces:
+        raise InvalidInput(f"the base has {base.n_faces} faces, the layer {layer.n_faces}")
+    n_frames = n_frames or max(base.n_frames if base is not None else 1,
+                               layer_length(layer.n_frames, start, speed, wrap))
+    active, lower, upper, fraction = layer_times(n_frames, layer.n_frames, start, speed, wrap)
+    if base is None:
+        base = PolarGradients.identity(n_frames, layer.n_faces)
+    base = held_frames(base, n_frames)
+    timed = retimed(layer, lower[active], upper[active], fraction[active])
+    combine = blend_gradients if mode == "blend" else compound_polar
+    if active.all():
+        return combine(base, timed, weights)
+    shown = np.flatnonzero(active)
+    mixed = combine(base.take_frames(shown), timed, weights)
+    result = base.take_frames(np.arange(n_frames))
+    result.matrices[shown], result.rotations[shown], result.stretches[shown] = (
+        mixed.matrices, mixed.rotations, mixed.stretches)
+    return result
+
+
+class LayerNode(Node):
+    """Shared declaration of the two ways to lay a layer over a base."""
+
+    mode = ""
+    inputs = {"base": In(types.Gradients, optional=True,
+                         doc="gradients laid so far (the rest pose when absent)"),
+              "layer": In(types.Gradients, doc="a source mapped to the target (map_gradients)"),
+              "weights": In(types.Weights, optional=True,
+                            doc="where the layer applies (everywhere when absent)")}
+    outputs = {"gradients": Out(types.Gradients)}
+    params = {
+        "start": Param("int", 0, range=(0, 100000), doc="output frame where the layer begins"),
+        "speed": Param("float", 1.0, range=(1e-3, 1000.0), doc="layer frames per output frame"),
+        "wrap": Param("str", "clamp", choices=WRAPS,
+                      doc="after its last frame: hold it (clamp) or start over (loop)"),
+        "frames": Param("int", 0, range=(0, 100000), doc="output frames; 0 for as many as needed"),
+    }
+
+    def compute(self, ctx, base, layer, weights, start, speed, wrap, frames):
+        if weights is None:
+            weights = np.ones(layer.n_faces)
+        return apply_layer(base, layer, weights, self.mode, start, speed, wrap, frames)
+
+
+@register
+class Blend(LayerNode):
+    """Blend a layer over a base by weight (3.2.2): SLERP rotations, lerp stretches."""
+
+    type_id = "blend"
+    mode = "blend"
+
+
+@register
+class Compound(LayerNode):
+    """Compound a layer onto a base (3.2.2, Fig. 5, 10): D_base times the layer's weighted D."""
+
+    type_id = "compound"
+    mode = "compound"

@@ -14,8 +14,12 @@ flexible (they blend between stiff parts).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.sparse as sp
+
+from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.correspondence import map_face_field
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import face_adjacency
@@ -76,3 +80,38 @@ def stiff_parts(faces: np.ndarray, flexibility: np.ndarray, gamma: float = GAMMA
     parts = np.full(m, -1, dtype=np.int64)
     parts[stiff] = rank[np.searchsorted(labels, component[stiff])]
     return parts
+
+
+@dataclass(frozen=True, eq=False)
+class Partition:
+    """The target's stiff parts and the flexibility they were cut from.
+
+    Attributes
+    ----------
+    parts : (m,) int64 array, stiff part per face (0..P-1), -1 for flexible faces
+    flexibility : (m,) float64 array in [0, 1]
+    """
+
+    parts: np.ndarray
+    flexibility: np.ndarray
+
+    @property
+    def n_parts(self) -> int:
+        return int(self.parts.max(initial=-1)) + 1
+
+
+@register
+class PartitionNode(Node):
+    """Stiff and flexible partitions of the target (3.2.1), from the source's flexibility."""
+
+    type_id = "partition"
+    inputs = {"flexibility": In(types.FaceField, doc="the source's (indicator node)"),
+              "correspondence": In(types.Correspondence),
+              "mesh": In(types.Mesh, doc="the target")}
+    outputs = {"partition": Out(types.Partition)}
+    params = {"gamma": Param("float", GAMMA, range=(0.0, 1.0),
+                             doc="adjacent faces both below it merge into a stiff part")}
+
+    def compute(self, ctx, flexibility, correspondence, mesh, gamma):
+        target = target_flexibility(correspondence, flexibility)
+        return Partition(stiff_parts(mesh.faces, target, gamma), target)

@@ -23,6 +23,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 
 import numpy as np
+
+from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import face_centroids
 
@@ -184,3 +186,53 @@ def selected_faces(parts: np.ndarray, scribbled: np.ndarray) -> np.ndarray:
     selected = np.zeros(len(parts), dtype=bool)
     selected[stiff] = majority[parts[stiff]]
     return selected
+
+
+def parse_spheres(spheres: list) -> list[tuple[list[float], float]]:
+    """``[[x, y, z, radius], ...]`` from a graph file as (center, radius) pairs."""
+    if any(not isinstance(s, list) or len(s) != 4 for s in spheres):
+        raise InvalidInput("spheres: expected a list of [x, y, z, radius]")
+    return [(s[:3], s[3]) for s in spheres]
+
+
+def parse_strokes(strokes: list) -> list[tuple[list, float]]:
+    """``[{"points": [[x, y, z], ...], "radius": r}, ...]`` as (polyline, radius) pairs."""
+    if any(not isinstance(s, dict) or set(s) != {"points", "radius"} for s in strokes):
+        raise InvalidInput('strokes: expected a list of {"points": [[x, y, z], ...], "radius": r}')
+    return [(s["points"], s["radius"]) for s in strokes]
+
+
+@register
+class Scribble(Node):
+    """A raw selection of target faces: ids, vertices, spheres and brush strokes, united."""
+
+    type_id = "scribble"
+    inputs = {"mesh": In(types.Mesh, doc="the mesh scribbled on")}
+    outputs = {"scribble": Out(types.Scribble, doc="(m,) bool, the marked faces")}
+    params = {
+        "faces": Param("list", [], items="int", doc="face ids"),
+        "vertices": Param("list", [], items="int", doc="vertex ids; faces using one are marked"),
+        "spheres": Param("list", [], doc="[[x, y, z, radius], ...] in mesh units; faces whose "
+                         "centroid is inside are marked"),
+        "strokes": Param("list", [], doc='[{"points": [[x, y, z], ...], "radius": r}, ...]: '
+                         "brush strokes in mesh units"),
+        "all": Param("bool", False, doc="mark every face"),
+    }
+
+    def compute(self, ctx, mesh, faces, vertices, spheres, strokes, all):
+        if all:
+            return np.ones(mesh.n_faces, dtype=bool)
+        return scribble_mask(mesh.vertices, mesh.faces, faces, vertices, parse_spheres(spheres),
+                             parse_strokes(strokes))
+
+
+@register
+class Select(Node):
+    """Intelligent scribbling (3.2.1): a stiff part is selected when most of it is scribbled."""
+
+    type_id = "select"
+    inputs = {"partition": In(types.Partition), "scribble": In(types.Scribble)}
+    outputs = {"selection": Out(types.Selection, doc="(m,) bool, whole stiff parts")}
+
+    def compute(self, ctx, partition, scribble):
+        return selected_faces(partition.parts, scribble)

@@ -35,9 +35,12 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+
+from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.gradients import degenerate_faces
-from animsynth.nodes.mesh import check_mesh, face_areas
+from animsynth.nodes.mesh import Animation, Mesh, check_mesh, face_areas
+from animsynth.nodes.pose import posed_gradients
 from cholespy import CholeskySolverD, MatrixType
 from scipy.sparse.csgraph import connected_components
 
@@ -159,6 +162,7 @@ class DeformationTransfer:
     ----------
     anchors : (a,) int64 array
     reference : (n, 3) float64 array
+    faces : (m, 3) int64 array
 
     Raises
     ------
@@ -194,6 +198,7 @@ class DeformationTransfer:
         determined[anchors] = False
         free = np.flatnonzero(determined)
         self.reference = vertices
+        self.faces = faces
         self.anchors = anchors
         self.n_faces = len(faces)
         self._free = free
@@ -285,3 +290,44 @@ def _check_anchors(anchors: np.ndarray, n_vertices: int, usable_faces: np.ndarra
             f"(e.g. the one containing vertex {example}); anchor a vertex in each, or "
             "omit anchors to use one per component"
         )
+
+
+@register
+class TransferSystem(Node):
+    """Eq. 6's system for one target mesh and anchor set, factored once for every frame."""
+
+    type_id = "transfer_system"
+    inputs = {"mesh": In(types.Mesh, doc="the target's reference pose")}
+    outputs = {"system": Out(types.Solver, memory_only=True, doc="the factored Eq. 6")}
+    params = {"anchors": Param("list", [], items="int", doc="vertices fixed at their rest "
+                               "position; default one per connected component, at its centre")}
+
+    def compute(self, ctx, mesh, anchors):
+        return DeformationTransfer(mesh.vertices, mesh.faces, anchors or None)
+
+
+# Frames solved per batch: large enough to amortize the solve, small enough to
+# report progress on long animations.
+FRAMES_PER_BATCH = 16
+
+
+@register
+class Transfer(Node):
+    """Deformation transfer (3.2.3, Eq. 6): the target animation from synthesized gradients."""
+
+    type_id = "transfer"
+    inputs = {"system": In(types.Solver, doc="from transfer_system"),
+              "gradients": In(types.Gradients, doc="synthesized target gradients M"),
+              "rotations": In(types.Rotations, optional=True, doc="pose edits R (pose node)")}
+    outputs = {"animation": Out(types.Animation)}
+    params = {"fps": Param("float", 24.0, range=(1e-3, 1e4), doc="frames per second")}
+
+    def compute(self, ctx, system, gradients, rotations, fps):
+        frames = []
+        for first in range(0, gradients.n_frames, FRAMES_PER_BATCH):
+            batch = gradients.matrices[first:first + FRAMES_PER_BATCH]
+            if rotations is not None:
+                batch = posed_gradients(batch, rotations)
+            frames.append(system.solve(batch))
+            ctx.progress(first + len(batch), gradients.n_frames, "frames solved")
+        return Animation(Mesh(system.reference, system.faces), np.concatenate(frames), fps)

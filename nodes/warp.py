@@ -31,9 +31,12 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+
+from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.gradients import degenerate_faces
 from animsynth.nodes.mesh import (
+    Mesh,
     SparseCholesky,
     bounding_box_diagonal,
     check_mesh,
@@ -306,3 +309,26 @@ def fit_to_surface(
             unit,
         )
     return fitted
+
+
+@register
+class Warp(Node):
+    """Least squares meshes of source and target pinned at the target markers (3.1.2)."""
+
+    type_id = "warp"
+    inputs = {"source": In(types.Mesh), "target": In(types.Mesh),
+              "markers": In(types.Markers, doc="(source vertex, target vertex) pairs")}
+    outputs = {"source": Out(types.Mesh, doc="the source warped toward the target's shape"),
+               "target": Out(types.Mesh, doc="the target warped the same way")}
+    params = {
+        "weight": Param("float", MARKER_WEIGHT, range=(1e-6, 1e12),
+                        doc="w of Eq. 2, on meshes scaled to a unit diagonal"),
+        "refine": Param("bool", False, doc="fit the warped source to the warped target's "
+                        "surface (iterated closest points; helps with few markers)"),
+    }
+
+    def compute(self, ctx, source, target, markers, weight, refine):
+        source_warped, target_warped = warp_meshes(source.vertices, source.faces, target.vertices,
+                                                   target.faces, markers, weight, refine)
+        return {"source": Mesh(source_warped, source.faces),
+                "target": Mesh(target_warped, target.faces)}
