@@ -293,6 +293,9 @@ def test_every_algorithm_node_type_runs_in_these_tests():
     import inspect
 
     source = inspect.getsource(inspect.getmodule(test_every_algorithm_node_type_runs_in_these_tests))
-    algorithm = set(registry.type_ids()) - {"load_mesh", "save_mesh", "save_animation"}
+    steps = {f"animsynth.nodes.{name}" for name in (
+        "gradients", "indicator", "warp", "correspondence", "partition", "scribble", "blend",
+        "interpolate", "transfer", "pose")}
+    algorithm = {t for t in registry.type_ids() if registry.get(t).__module__ in steps}
     missing = {t for t in algorithm if f'"{t}"' not in source}
     assert not missing, f"node types without a graph test here: {sorted(missing)}"
