@@ -12,9 +12,10 @@ import pytest
 import animsynth.nodes  # noqa: F401
 from animsynth.graph import Graph, registry
 from animsynth.nodes.formats import write_animation
-from animsynth.nodes.mesh import Animation, bounding_box_diagonal
+from animsynth.nodes.mesh import Animation, Mesh, bounding_box_diagonal
 from animsynth.nodes.rotations import polar_decomposition
 from animsynth.runtime import Session
+from pipelines import plain_transfer
 from synthetic import bending_tube, face_like, smoothstep
 
 
@@ -299,3 +300,21 @@ def test_every_algorithm_node_type_runs_in_these_tests():
     algorithm = {t for t in registry.type_ids() if registry.get(t).__module__ in steps}
     missing = {t for t in algorithm if f'"{t}"' not in source}
     assert not missing, f"node types without a graph test here: {sorted(missing)}"
+
+
+def test_results_do_not_depend_on_units(tmp_path, tube):
+    source = tube.animation
+    target = Mesh(source.reference.vertices * [1.3, 0.8, 1.1], source.reference.faces)
+    pairs = [[i, i] for i in range(0, target.n_vertices, 29)]
+    (tmp_path / "m").mkdir()
+    (tmp_path / "mm").mkdir()
+    metres = plain_transfer(tmp_path / "m", source, target, pairs).run()
+    millimetres = plain_transfer(
+        tmp_path / "mm", Animation(Mesh(source.reference.vertices * 1000, source.reference.faces),
+                                   source.frames * 1000),
+        Mesh(target.vertices * 1000, target.faces), pairs).run()
+    assert metres.ok and millimetres.ok
+    a, b = metres["corr"], millimetres["corr"]
+    assert (a != b).nnz == 0 and a.nnz > target.n_faces  # the same averaging, face for face
+    np.testing.assert_allclose(millimetres["result"].frames, 1000 * metres["result"].frames,
+                               rtol=1e-6, atol=1e-6 * 1000 * bounding_box_diagonal(target.vertices))
