@@ -1,8 +1,9 @@
 """Horse -> camel plain deformation transfer against Sumner & Popovic's camels (slow).
 
-Pipeline: warp (section 3.1.2, optionally refined by the closest-point fit),
-correspondence (3.1.3), source gradients averaged onto the camel, everything
-selected (weights 1, no blending), Eq. 6 solved by ``transfer``. Each result
+Pipeline: the graph file ``graphs/horse-camel.json`` as users run it: warp
+(section 3.1.2, optionally refined by the closest-point fit), correspondence
+(3.1.3), source gradients averaged onto the camel, everything selected (no
+blending), Eq. 6 solved by ``transfer``. Each result
 is compared with the published camel pose after removing both meshes' mean
 translation (the anchor fixes an arbitrary absolute position).
 
@@ -18,15 +19,13 @@ from dataclasses import dataclass
 from functools import cache, lru_cache
 from pathlib import Path
 
+import animsynth.nodes  # noqa: F401
 import numpy as np
 import pytest
-from animsynth.nodes.correspondence import compatible_faces, map_gradients
-from animsynth.nodes.formats.markers import read_markers
+from animsynth.graph import load_graph
 from animsynth.nodes.formats.obj import read_obj
-from animsynth.nodes.gradients import deformation_gradients
 from animsynth.nodes.mesh import bounding_box_diagonal, face_normals
-from animsynth.nodes.transfer import DeformationTransfer
-from animsynth.nodes.warp import warp_meshes
+from animsynth.runtime import Session
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "horse-camel"
 POSES = range(1, 11)
@@ -47,41 +46,38 @@ class Score:
     folds: np.ndarray
 
 
+GRAPH = Path(__file__).resolve().parents[1] / "graphs" / "horse-camel.json"
+
+
 @lru_cache(maxsize=1)
-def _meshes():
-    horse = read_obj(DATA / "horse" / "horse-reference.obj")
+def _camels():
     camel = read_obj(DATA / "camel" / "camel-reference.obj")
-    horse_poses = np.stack([read_obj(DATA / "horse" / f"horse-{i:02d}.obj").vertices for i in POSES])
     camel_poses = np.stack([read_obj(DATA / "camel" / f"camel-{i:02d}.obj").vertices for i in POSES])
-    return horse, camel, horse_poses, camel_poses
+    return camel, camel_poses
 
 
 @lru_cache(maxsize=1)
-def _transfer() -> DeformationTransfer:
-    _, camel, _, _ = _meshes()
-    return DeformationTransfer(camel.vertices, camel.faces)
+def _session() -> Session:
+    """One session for every variant, so the loads and the camel's factorization are shared."""
+    return Session(load_graph(GRAPH), cache_dir=False)
 
 
 def transfer_horse_to_camel(n_markers: int, refine: bool) -> np.ndarray:
-    """Camel poses transferred from horse-01..10 with everything selected.
+    """Camel poses from horse-01..10 by ``graphs/horse-camel.json``, everything selected.
 
     Returns
     -------
     (10, n_camel, 3) float64 array
     """
-    horse, camel, horse_poses, _ = _meshes()
-    markers = read_markers(DATA / f"markers-horse-camel-{n_markers}.txt")
-    horse_warped, camel_warped = warp_meshes(
-        horse.vertices, horse.faces, camel.vertices, camel.faces, markers, refine=refine
-    )
-    correspondence = compatible_faces(horse_warped, horse.faces, camel_warped, camel.faces)
-    source_gradients = deformation_gradients(horse.vertices, horse.faces, horse_poses)
-    return _transfer().solve(map_gradients(correspondence, source_gradients))
+    session = _session()
+    session.set("markers", "path", str(DATA / f"markers-horse-camel-{n_markers}.txt"))
+    session.set("warp", "refine", refine)
+    return session.run(targets=["transfer"])["transfer"].frames
 
 
 def score(result: np.ndarray) -> Score:
     """Errors and folds of transferred camel poses against Sumner's."""
-    _, camel, _, camel_poses = _meshes()
+    camel, camel_poses = _camels()
     centred = result - result.mean(axis=1, keepdims=True)
     expected = camel_poses - camel_poses.mean(axis=1, keepdims=True)
     rms = np.sqrt(np.mean(np.sum((centred - expected) ** 2, axis=-1), axis=1))
