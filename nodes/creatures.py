@@ -31,18 +31,25 @@ share names get markers between them with :func:`landmark_markers`.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
-
 from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.implicit import cone_surface
 from animsynth.nodes.mesh import Animation, Mesh
 from animsynth.nodes.skeleton import (
-    Skeleton, SkeletonBuilder, Skin, bone_transforms, joint_radii, joint_rotations,
-    resized_skeleton, skeleton_cones, skinned_vertices, skinning_weights,
+    Skeleton,
+    SkeletonBuilder,
+    Skin,
+    bone_transforms,
+    joint_radii,
+    joint_rotations,
+    resized_skeleton,
+    skeleton_cones,
+    skinned_vertices,
+    skinning_weights,
 )
 
 SIDES = (("left", 1.0), ("right", -1.0))
@@ -222,21 +229,19 @@ def _landmarks(*groups: dict) -> dict[str, tuple[str, tuple]]:
 _TRUNK = {"head_top": ("head", (0, 1, 0)), "snout": ("snout", (1, 0, 0)),
           "neck": ("neck", (0, 1, 0)), "belly": ("pelvis", (0.3, -1, 0)),
           "back": ("pelvis", (0.3, 1, 0)), "tail_tip": ("tail_tip", (-1, 0, 0))}
-# Upright, the belly faces forward and the back backward.
+# Upright, the front is +x: not the quadrupeds' belly and back, so other names.
 _UPRIGHT_TRUNK = {"head_top": ("head", (0, 1, 0)), "neck": ("neck", (-1, 0, 0)),
-                  "belly": ("pelvis", (1, 0.3, 0)), "back": ("pelvis", (-1, 0.3, 0)),
+                  "stomach": ("pelvis", (1, 0.3, 0)), "lower_back": ("pelvis", (-1, 0.3, 0)),
                   "chest": ("chest", (1, 0, 0))}
 _WING_LANDMARKS = _landmarks(
     _paired_landmarks("wing_root_{side}", "wing_root_{side}", (0, 1, 0)),
     _paired_landmarks("wing_elbow_{side}", "wing_elbow_{side}", (1, 0, 0)),
     _paired_landmarks("wing_wrist_{side}", "wing_wrist_{side}", (1, 0, 0)),
-    _paired_landmarks("wing_back_{side}", "wing_wrist_{side}", (-1, 0, 0)),
     _paired_landmarks("wing_tip_{side}", "wing_tip_{side}", (-0.4, 0, 1)),
 )
 _ARM_LANDMARKS = _landmarks(
     _paired_landmarks("shoulder_{side}", "shoulder_{side}", (0, 1, 0)),
     _paired_landmarks("elbow_{side}", "elbow_{side}", (-1, 0, 0)),
-    _paired_landmarks("wrist_{side}", "wrist_{side}", (1, 0, 0)),
     _paired_landmarks("hand_{side}", "hand_{side}", (0, -1, 0.5)),
 )
 _LEG_LANDMARKS = _landmarks(*(
@@ -435,9 +440,11 @@ def monster_stomp(rig: Rig, frames: int) -> np.ndarray:
         channels += [(f"knee_front_{side}", Z, 0.6 * lift),
                      (f"ankle_front_{side}", Z, -1.1 * lift),
                      (f"foot_front_{side}", Z, 0.3 * lift)]
-    both = lifts["left"] + lifts["right"]
-    channels += [("pelvis", Z, 0.07 * both), ("torso", Z, -0.1 * both),
-                 ("tail_base", Z, -0.15 * both)]
+    # The body pitches up about the hind hips; the hind legs turn back by as
+    # much, so the hind feet stay planted.
+    pitch = 0.07 * (lifts["left"] + lifts["right"])
+    channels += [("pelvis", Z, pitch), *_mirrored("knee_back_{side}", Z, -pitch, False),
+                 ("torso", Z, -1.5 * pitch), ("tail_base", Z, -2.0 * pitch)]
     return posed_frames(rig, frames, channels)
 
 
@@ -522,6 +529,7 @@ KINDS = {
                    {"tail_swing": lizard_tail_swing}),
     "monster": Kind(monster_skeleton,
                     _landmarks({k: v for k, v in _TRUNK.items() if k != "snout"},
+                               {"neck": ("neck", (-1, 0, 0)), "chest": ("torso", (1, 0, 0))},
                                _ARM_LANDMARKS, _WING_LANDMARKS, _LEG_LANDMARKS),
                     {"breathe": monster_breathe, "stomp": monster_stomp}),
     "head": Kind(head_skeleton, _FACE_LANDMARKS,
@@ -652,6 +660,10 @@ def landmark_markers(source: dict[str, int], target: dict[str, int],
                      names: list[str] | None = None) -> np.ndarray:
     """Marker pairs (source vertex, target vertex) of the landmarks both creatures have.
 
+    On a coarse mesh two nearby landmarks can land on one vertex; a pair
+    whose source or target vertex an earlier pair already uses is left out,
+    since one vertex cannot be pulled to two places.
+
     Parameters
     ----------
     source, target : dict name -> int vertex index
@@ -671,14 +683,19 @@ def landmark_markers(source: dict[str, int], target: dict[str, int],
         if not names:
             raise InvalidInput("the two creatures share no landmark names; source has "
                                f"{sorted(source)}, target has {sorted(target)}")
-    missing = [(n, side) for n in names for side, marks in (("source", source),
-                                                            ("target", target))
-               if n not in marks]
-    if missing:
-        name, side = missing[0]
-        raise InvalidInput(f"landmark {name!r} is not on the {side} creature "
-                           f"({len(missing)} missing in all)")
-    return np.array([[source[n], target[n]] for n in names], dtype=np.int64).reshape(-1, 2)
+    for side, marks in (("source", source), ("target", target)):
+        missing = [n for n in names if n not in marks]
+        if missing:
+            raise InvalidInput(f"landmarks {missing} are not on the {side} creature; "
+                               f"it has {sorted(marks)}")
+    pairs, used_source, used_target = [], set(), set()
+    for name in names:
+        s, t = int(source[name]), int(target[name])
+        if s not in used_source and t not in used_target:
+            pairs.append((s, t))
+            used_source.add(s)
+            used_target.add(t)
+    return np.array(pairs, dtype=np.int64).reshape(-1, 2)
 
 
 # --------------------------------------------------------------------------
@@ -702,7 +719,7 @@ class CreatureNode(Node):
         "frames": Param("int", 48, range=(1, 100000), doc="number of frames"),
         "fps": Param("float", 24.0, range=(1e-3, 1e4), doc="frames per second"),
         "seed": Param("int", 0, range=(0, None), doc="varies the proportions, reproducibly"),
-        "triangles": Param("int", 5000, range=(500, 2000000),
+        "triangles": Param("int", 5000, range=(2000, 2000000),
                            doc="face count to aim for (within a few percent)"),
         "size": Param("float", 1.0, range=(1e-6, None), doc="overall scale (1: about 2 units)"),
         "girth": Param("float", 1.0, range=(0.8, 1.25), doc="thickness of every bone"),

@@ -26,7 +26,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.implicit import RoundCones, round_cone_distances
 from animsynth.nodes.rotations import axis_angle_quaternions, matrices_from_quaternions
@@ -306,7 +305,9 @@ def bone_transforms(skeleton: Skeleton, rotations: np.ndarray,
     """
     k, j = rotations.shape[:2]
     vectors = bone_vectors(skeleton)
-    units = vectors / np.linalg.norm(vectors, axis=1, keepdims=True)
+    lengths = np.linalg.norm(vectors, axis=1, keepdims=True)
+    # The root's row (its offset from the origin, maybe zero) is never scaled.
+    units = np.divide(vectors, lengths, out=np.zeros_like(vectors), where=lengths > 0)
     along = np.einsum("ja,jb->jab", units, units)
     transforms = np.zeros((k, j, 3, 4))
     global_rotations = np.empty((k, j, 3, 3))
