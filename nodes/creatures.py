@@ -353,8 +353,8 @@ def bird_flap(rig: Rig, frames: int) -> np.ndarray:
     bob = np.outer(-0.25 * _radius(rig, "chest") * beat, Y)
     return posed_frames(rig, frames, [
         *_mirrored("wing_elbow_{side}", X, -0.7 * beat),
-        *_mirrored("wing_wrist_{side}", X, -0.25 * beat),
-        *_mirrored("wing_tip_{side}", X, -0.3 * beat),
+        *_mirrored("wing_wrist_{side}", X, -0.15 * beat),
+        *_mirrored("wing_tip_{side}", X, -0.2 * beat),
         ("tail_tip", Z, 0.08 * beat),
     ], root_offsets=bob)
 
@@ -714,13 +714,14 @@ class CreatureNode(Node):
     }
     params = {
         "kind": Param("str", "monster", choices=tuple(KINDS), doc="which creature"),
-        "motion": Param("str", "default", choices=MOTIONS,
-                        doc="a motion of the kind ('default': its first; 'rest': none)"),
+        "motion": Param("str", "default", choices=MOTIONS, doc="; ".join(
+            f"{kind}: {', '.join(k.motions)}" for kind, k in KINDS.items())
+            + " ('default': the kind's first; 'rest': none)"),
         "frames": Param("int", 48, range=(1, 100000), doc="number of frames"),
         "fps": Param("float", 24.0, range=(1e-3, 1e4), doc="frames per second"),
         "seed": Param("int", 0, range=(0, None), doc="varies the proportions, reproducibly"),
         "triangles": Param("int", 5000, range=(2000, 2000000),
-                           doc="face count to aim for (within a few percent)"),
+                           doc="face count to aim for (within ~5% from 3000 up)"),
         "size": Param("float", 1.0, range=(1e-6, None), doc="overall scale (1: about 2 units)"),
         "girth": Param("float", 1.0, range=(0.8, 1.25), doc="thickness of every bone"),
         "variation": Param("float", 0.08, range=(0.0, 0.2),
