@@ -38,7 +38,7 @@ Selection = PortType("Selection", "a boolean per face")
 Weights = PortType("Weights", "a blending weight per face in [0, 1]")
 Gradients = PortType("Gradients", "per-frame, per-face deformation gradients with their polar parts")
 Rotations = PortType("Rotations", "a rotation per face (pose edits)")
-Layer = PortType("Layer", "one source animation applied to one region, with its timing and mode")
+Landmarks = PortType("Landmarks", "named points on a mesh: landmark name -> vertex index")
 Solver = PortType("Solver", "a factorized linear system, reused across right-hand sides")
 Image = PortType("Image", "a rendered picture or animation file")
 File = PortType("File", "a path to a file a node wrote")
@@ -48,6 +48,6 @@ BUILTIN = {
     t.name: t
     for t in (
         Any, Mesh, Animation, Markers, FaceField, Correspondence, Partition, Scribble,
-        Selection, Weights, Gradients, Rotations, Layer, Solver, Image, File, Number,
+        Selection, Weights, Gradients, Rotations, Landmarks, Solver, Image, File, Number,
     )
 }

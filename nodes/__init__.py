@@ -12,6 +12,7 @@ treat_as_input_error(InvalidInput)
 from animsynth.nodes import (  # noqa: E402,F401
     blend,
     correspondence,
+    creatures,
     gradients,
     indicator,
     interpolate,

@@ -710,7 +710,7 @@ class CreatureNode(Node):
     outputs = {
         "animation": Out(types.Animation, doc="the motion over the reference mesh"),
         "mesh": Out(types.Mesh, doc="the reference (rest) mesh: closed, manifold, outward"),
-        "landmarks": Out(types.Any, doc="dict landmark name -> vertex index, for creature_markers"),
+        "landmarks": Out(types.Landmarks, doc="landmark name -> vertex index, for creature_markers"),
     }
     params = {
         "kind": Param("str", "monster", choices=tuple(KINDS), doc="which creature"),
@@ -746,8 +746,8 @@ class CreatureMarkersNode(Node):
     """Markers between two creatures from the landmark names they share."""
 
     type_id = "creature_markers"
-    inputs = {"source": In(types.Any, doc="landmarks of the source creature"),
-              "target": In(types.Any, doc="landmarks of the target creature")}
+    inputs = {"source": In(types.Landmarks, doc="landmarks of the source creature"),
+              "target": In(types.Landmarks, doc="landmarks of the target creature")}
     outputs = {"markers": Out(types.Markers, doc="(p, 2) int pairs, source then target vertex")}
     params = {"names": Param("list", None, items="str",
                              doc="landmarks to pair (default: every shared name)")}

@@ -1,4 +1,4 @@
-"""The ``animsynth`` command: run, plan, validate, nodes.
+"""The ``animsynth`` command: run, plan, validate, nodes, demo.
 
 Exit codes: 0 success; 2 an invalid graph or bad input, one message per
 problem and no traceback; 1 an internal error (a bug), with its traceback.
@@ -82,6 +82,11 @@ def build_parser() -> argparse.ArgumentParser:
     plan = graph_command("plan", "tell what a run would recompute and why; runs nothing")
     cache_options(plan)
     graph_command("validate", "report every problem of a graph file")
+    demo = commands.add_parser("demo", help="run the embedded default, graphs/monster.json: "
+                               "a procedural monster with wings, legs and arms from three sources")
+    demo.add_argument("--out", default="animsynth-demo", metavar="DIR",
+                      help="folder for the animation files and pictures (default: %(default)s)")
+    demo.add_argument("--no-cache", action="store_true", help="no disk cache")
     nodes = commands.add_parser("nodes", help="the node catalog")
     nodes.add_argument("type", nargs="?", help="one node type, in full")
     return parser
@@ -153,6 +158,42 @@ def command_validate(args) -> int:
     return EXIT_OK
 
 
+DEMO_GRAPH = Path(__file__).resolve().parents[1] / "graphs" / "monster.json"
+
+
+def command_demo(args) -> int:
+    if not DEMO_GRAPH.is_file():
+        raise UsageError(f"the demo graph is missing ({DEMO_GRAPH}); reinstall animsynth "
+                         "from its source folder with `pip install -e .`")
+    out = Path(args.out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    graph = load_graph(DEMO_GRAPH)
+    written = redirect_outputs(graph, out)
+    session = Session(graph, cache_dir=False if args.no_cache else None,
+                      name=str(DEMO_GRAPH))
+    result = session.run(callbacks=[ProgressPrinter(sys.stderr)])
+    if result.failures:
+        for failure in result.failures:
+            print(f"animsynth: demo: {failure}", file=sys.stderr)
+        return EXIT_INTERNAL
+    print(f"The demo wrote {len(written)} files to {out}:")
+    for path in written:
+        print(f"  {path.relative_to(out)}")
+    return EXIT_OK
+
+
+def redirect_outputs(graph, folder: Path) -> list[Path]:
+    """Point every file a graph writes into ``folder``, keeping the file names."""
+    written = []
+    for spec in graph.nodes.values():
+        for name, param in registry.get(spec.type).params.items():
+            if param.kind == "output_path" and spec.params.get(name):
+                path = folder / Path(spec.params[name]).name
+                spec.params[name] = str(path)
+                written.append(path)
+    return written
+
+
 def command_nodes(args) -> int:
     if args.type is None:
         for type_id in registry.type_ids():
@@ -184,7 +225,7 @@ def describe_node_type(node_type) -> str:
 
 
 COMMANDS = {"run": command_run, "plan": command_plan, "validate": command_validate,
-            "nodes": command_nodes}
+            "nodes": command_nodes, "demo": command_demo}
 
 if __name__ == "__main__":
     sys.exit(main())
