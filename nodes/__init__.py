@@ -21,5 +21,6 @@ from animsynth.nodes import (  # noqa: E402,F401
     pose,
     scribble,
     transfer,
+    transform,
     warp,
 )

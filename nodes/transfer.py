@@ -320,14 +320,20 @@ class Transfer(Node):
               "gradients": In(types.Gradients, doc="synthesized target gradients M"),
               "rotations": In(types.Rotations, optional=True, doc="pose edits R (pose node)")}
     outputs = {"animation": Out(types.Animation)}
-    params = {"fps": Param("float", 24.0, range=(1e-3, 1e4), doc="frames per second")}
+    params = {"fps": Param("float", 24.0, range=(1e-3, 1e4), doc="frames per second"),
+              "frames": Param("list", None, items="int", doc="solve only these frames (e.g. "
+                              "the one on screen during a pose edit); default all")}
 
-    def compute(self, ctx, system, gradients, rotations, fps):
-        frames = []
-        for first in range(0, gradients.n_frames, FRAMES_PER_BATCH):
-            batch = gradients.matrices[first:first + FRAMES_PER_BATCH]
+    def compute(self, ctx, system, gradients, rotations, fps, frames):
+        chosen = np.arange(gradients.n_frames) if frames is None else np.asarray(frames, int)
+        if chosen.size == 0 or chosen.min() < 0 or chosen.max() >= gradients.n_frames:
+            raise InvalidInput(f"frames {frames} are not among the {gradients.n_frames} frames "
+                               "of the gradients")
+        solved = []
+        for first in range(0, len(chosen), FRAMES_PER_BATCH):
+            batch = gradients.matrices[chosen[first:first + FRAMES_PER_BATCH]]
             if rotations is not None:
                 batch = posed_gradients(batch, rotations)
-            frames.append(system.solve(batch))
-            ctx.progress(first + len(batch), gradients.n_frames, "frames solved")
-        return Animation(Mesh(system.reference, system.faces), np.concatenate(frames), fps)
+            solved.append(system.solve(batch))
+            ctx.progress(first + len(batch), len(chosen), "frames solved")
+        return Animation(Mesh(system.reference, system.faces), np.concatenate(solved), fps)

@@ -1,4 +1,4 @@
-"""The ``animsynth`` command: run, plan, validate, nodes, demo.
+"""The ``animsynth`` command: run, plan, validate, nodes, demo, bench.
 
 Exit codes: 0 success; 2 an invalid graph or bad input, one message per
 problem and no traceback; 1 an internal error (a bug), with its traceback.
@@ -87,6 +87,15 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", default="animsynth-demo", metavar="DIR",
                       help="folder for the animation files and pictures (default: %(default)s)")
     demo.add_argument("--no-cache", action="store_true", help="no disk cache")
+    bench = commands.add_parser("bench", help="time the pipeline at the sizes of the paper's "
+                                "Table 1 and print ours beside the paper's")
+    bench.add_argument("--sizes", nargs="+", default=["dino", "monster", "elephant"],
+                       choices=["dino", "monster", "elephant"], help="which sizes (default: all)")
+    bench.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    bench.add_argument("--repeats", type=int, default=3, help="cold runs per size (default 3); "
+                       "scribble changes and pose edits are repeated twice as often")
+    bench.add_argument("--data", metavar="DIR", help="the shared data folder "
+                       "(default: ../shared/data beside the checkout)")
     nodes = commands.add_parser("nodes", help="the node catalog")
     nodes.add_argument("type", nargs="?", help="one node type, in full")
     return parser
@@ -194,6 +203,15 @@ def redirect_outputs(graph, folder: Path) -> list[Path]:
     return written
 
 
+def command_bench(args) -> int:
+    from animsynth.runtime.bench import DEFAULT_DATA, run_bench
+
+    if not 1 <= args.repeats <= 4:
+        raise UsageError("--repeats must be 1 to 4 (the bench has 8 distinct scribble changes)")
+    data = Path(args.data) if args.data else DEFAULT_DATA
+    return run_bench(args.sizes, data, args.repeats, args.json)
+
+
 def command_nodes(args) -> int:
     if args.type is None:
         for type_id in registry.type_ids():
@@ -225,7 +243,7 @@ def describe_node_type(node_type) -> str:
 
 
 COMMANDS = {"run": command_run, "plan": command_plan, "validate": command_validate,
-            "nodes": command_nodes, "demo": command_demo}
+            "nodes": command_nodes, "demo": command_demo, "bench": command_bench}
 
 if __name__ == "__main__":
     sys.exit(main())

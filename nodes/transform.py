@@ -1,0 +1,56 @@
+"""Rigid and scaling transforms of a mesh, to bring meshes into a common frame."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from animsynth.graph import In, Node, Out, Param, register, types
+from animsynth.nodes.errors import InvalidInput
+from animsynth.nodes.mesh import Mesh
+from animsynth.nodes.rotations import axis_angle_quaternions, matrices_from_quaternions
+
+
+def transformed_vertices(vertices: np.ndarray, scale: np.ndarray, axis: np.ndarray,
+                         angle: float, translation: np.ndarray) -> np.ndarray:
+    """Vertices scaled per axis, then rotated, then translated.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    scale : (3,) float array, factors along x, y, z (nonzero)
+    axis : (3,) float array, rotation axis (any length but zero when angle != 0)
+    angle : float, radians, right-hand rule
+    translation : (3,) float array
+
+    Returns
+    -------
+    (n, 3) float64 array
+    """
+    scale = np.asarray(scale, dtype=np.float64)
+    if scale.shape != (3,) or not np.all(np.isfinite(scale)) or np.any(scale == 0):
+        raise InvalidInput(f"scale {scale.tolist()} must be three finite, nonzero factors")
+    rotation = np.eye(3)
+    if angle != 0:
+        rotation = matrices_from_quaternions(axis_angle_quaternions(np.asarray(axis, float), angle))
+    return (vertices * scale) @ rotation.T + np.asarray(translation, dtype=np.float64)
+
+
+@register
+class Transform(Node):
+    """Scale, rotate and move a mesh (faces reversed when the scale mirrors it)."""
+
+    type_id = "transform"
+    inputs = {"mesh": In(types.Mesh)}
+    outputs = {"mesh": Out(types.Mesh)}
+    params = {
+        "scale": Param("list", [1.0, 1.0, 1.0], items="float", doc="factors along x, y, z"),
+        "axis": Param("list", [0.0, 0.0, 1.0], items="float", doc="rotation axis [x, y, z]"),
+        "angle": Param("float", 0.0, range=(-3600.0, 3600.0), doc="rotation, degrees"),
+        "translate": Param("list", [0.0, 0.0, 0.0], items="float", doc="offset [x, y, z]"),
+    }
+
+    def compute(self, ctx, mesh, scale, axis, angle, translate):
+        vertices = transformed_vertices(mesh.vertices, scale, axis, np.radians(angle), translate)
+        # A mirroring scale turns faces inside out; reversing them keeps normals outward.
+        faces = mesh.faces[:, ::-1] if np.prod(scale) < 0 else mesh.faces
+        return Mesh(vertices, faces)

@@ -1,0 +1,218 @@
+"""``animsynth bench``: the paper's Table 1 measured on this machine, through the engine.
+
+For each size (Dino ~20k, Monster ~40k, Elephant ~85k triangles, 48 frames) a
+scenario graph transfers a galloping source onto a target with one scribbled
+layer: source gradients, indicator, warp, correspondence, partition,
+selection, blending weights, blend, transfer, and a pose edit solved for the
+frame on screen. The Elephant uses ``elephant-gallop.npz`` from the shared
+data when it is there (onto a stretched copy of itself, with marker pairs
+spread over the mesh), procedural creatures otherwise.
+
+Each size runs in its own process, so that its peak memory is its own. In it,
+the graph runs cold several times in fresh sessions (the node timings are
+medians over those runs), then, in one long-lived session as an interactive
+tool holds it, the scribble is changed and the pose edited several times;
+the ratio of a cold run to a scribble change is measured in that process.
+
+The bench builds graphs from node type ids only, so it imports no geometry.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from animsynth.graph.model import Graph, OutputRef
+from animsynth.runtime.events import RunRecorder
+from animsynth.runtime.session import Session
+
+FRAMES = 48
+SIZES = {"dino": 20000, "monster": 40000, "elephant": 84638}
+# Wang & Lee, Table 1 (C++ on a Pentium 4 3.4 GHz): triangles, blending,
+# factorization and solve per frame, in seconds.
+PAPER = {"dino": (20000, 1.063, 1.688, 0.078), "monster": (39998, 2.312, 5.687, 0.156),
+         "elephant": (85796, 6.922, 11.574, 0.391)}
+DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+ELEPHANT = Path("gallop") / "elephant-gallop.npz"
+
+# Legs to scribble, as spheres [x, y, z, radius] in the target's coordinates:
+# front left, front right, hind left, hind right.
+PROCEDURAL_LEGS = ([0.42, 0.4, 0.2, 0.4], [0.42, 0.4, -0.2, 0.4],
+                   [-0.58, 0.45, 0.21, 0.4], [-0.58, 0.45, -0.21, 0.4])
+ELEPHANT_LEGS = ([0.13, 0.2, 0.27, 0.25], [-0.13, 0.2, 0.27, 0.25],
+                 [0.13, 0.2, -0.46, 0.25], [-0.13, 0.2, -0.46, 0.25])
+# Scribbles in the order the bench makes them: each selects other legs than the
+# ones before, so that no change can be answered from the cache.
+LEG_SETS = ((0, 1), (2, 3), (0, 2), (1, 3), (0, 3), (1, 2), (0, 1, 2), (1, 2, 3), (0, 1, 2, 3))
+
+
+def scenario(size: str, data: Path) -> tuple[Graph, str, list]:
+    """The graph of one size, where its source comes from, and its scribbles."""
+    g = Graph(data if data.is_dir() else Path.cwd())
+    if size == "elephant" and (data / ELEPHANT).is_file():
+        source = g.add("source", "load_animation", path=str(data / ELEPHANT))
+        target = g.add("target", "transform", mesh=source["mesh"], scale=[1.15, 0.9, 1.05])
+        # Marker pairs on every 700th vertex: the target is a stretched copy of the source.
+        markers = g.add("markers", "load_markers", pairs=[[i, i] for i in range(0, 42321, 700)])
+        source_mesh, target_mesh, origin = source["mesh"], target, "data"
+        legs = [[x * 1.15, y * 0.9, z * 1.05, r] for x, y, z, r in ELEPHANT_LEGS]
+    else:
+        triangles = SIZES[size]
+        source = g.add("source", "creature", kind="quadruped", motion="gallop",
+                       triangles=triangles, frames=FRAMES)
+        target = g.add("target", "creature", kind="monster", motion="rest", triangles=triangles)
+        markers = g.add("markers", "creature_markers", source=source["landmarks"],
+                        target=target["landmarks"])
+        source_mesh, target_mesh, origin = source["mesh"], target["mesh"], "procedural"
+        legs = PROCEDURAL_LEGS
+    scribbles = [[legs[i] for i in chosen] for chosen in LEG_SETS]
+    layer_graph(g, source, source_mesh, target_mesh, markers, scribbles[0])
+    return g, origin, scribbles
+
+
+def layer_graph(g: Graph, source: OutputRef, source_mesh: OutputRef, target: OutputRef,
+                markers: OutputRef, spheres: list) -> None:
+    """One scribbled layer of ``source`` on ``target``, its transfer and a pose edit."""
+    gradients = g.add("gradients", "gradients", animation=source)
+    flexibility = g.add("indicator", "indicator", mesh=source_mesh, gradients=gradients)
+    warp = g.add("warp", "warp", source=source_mesh, target=target, markers=markers)
+    correspondence = g.add("correspondence", "correspondence", source=warp["source"],
+                           target=warp["target"])
+    mapped = g.add("mapped", "map_gradients", gradients=gradients, correspondence=correspondence)
+    partition = g.add("partition", "partition", flexibility=flexibility,
+                      correspondence=correspondence, mesh=target)
+    scribble = g.add("scribble", "scribble", mesh=target, spheres=spheres)
+    selection = g.add("select", "select", partition=partition, scribble=scribble)
+    system = g.add("blend_system", "blend_system", mesh=target, partition=partition)
+    weights = g.add("blend_weights", "blend_weights", system=system, selection=selection)
+    blended = g.add("blend", "blend", layer=mapped, weights=weights)
+    solver = g.add("transfer_system", "transfer_system", mesh=target)
+    g.add("transfer", "transfer", system=solver, gradients=blended)
+    pose = g.add("pose", "pose", weights=weights, axis=[0.0, 0.0, 1.0], angle=10.0)
+    g.add("posed_frame", "transfer", system=solver, gradients=blended, rotations=pose,
+          frames=[0])
+
+
+def timed_run(session: Session, targets: list[str]) -> tuple[float, dict[str, float]]:
+    """Wall seconds of one run and the seconds of each node that computed."""
+    recorder = RunRecorder()
+    start = time.perf_counter()
+    result = session.run(targets=targets, callbacks=[recorder])
+    seconds = time.perf_counter() - start
+    if result.failures:
+        raise RuntimeError("; ".join(str(f) for f in result.failures))
+    return seconds, {e.node_id: e.seconds for e in recorder.finished.values()
+                     if e.status == "computed"}
+
+
+def measure(size: str, data: Path, repeats: int) -> dict:
+    """Every figure of one size, in this process (see the module docstring)."""
+    from animsynth.runtime.cli import load_plugins
+
+    load_plugins()
+    graph, origin, scribbles = scenario(size, data)
+    animation = ["transfer"]
+    colds, nodes = [], []
+    for _ in range(repeats):
+        session = Session(graph.copy(), cache_dir=False)
+        seconds, per_node = timed_run(session, animation)
+        colds.append(seconds)
+        nodes.append(per_node)
+    changes, poses = [], []
+    for spheres in scribbles[1:1 + 2 * repeats]:
+        session.set("scribble", "spheres", spheres)
+        changes.append(timed_run(session, animation)[0])
+    timed_run(session, ["posed_frame"])  # the first pose edit also solves the weights' layer
+    for i in range(2 * repeats):
+        session.set("pose", "angle", 10.0 + 5.0 * (i + 1))
+        poses.append(timed_run(session, ["posed_frame"])[0])
+    result = session.run(targets=["transfer"])
+    mesh = result["transfer"].reference
+
+    def node(name: str) -> float:
+        return statistics.median(n.get(name, 0.0) for n in nodes)
+
+    cold = statistics.median(colds)
+    change = statistics.median(changes)
+    return {
+        "triangles": int(mesh.faces.shape[0]), "frames": FRAMES, "source": origin,
+        "warp_s": node("warp"), "correspondence_s": node("correspondence"),
+        "blend_weights_s": node("blend_system") + node("blend_weights"),
+        "factorization_s": node("transfer_system"),
+        "solve_per_frame_s": node("transfer") / FRAMES,
+        "interpolate_per_frame_s": node("blend") / FRAMES,
+        "cold_run_s": cold, "scribble_change_s": change,
+        "pose_edit_s": statistics.median(poses), "cold_over_rescribble": cold / change,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "runs": {"cold_s": colds, "scribble_change_s": changes, "pose_edit_s": poses},
+    }
+
+
+def machine() -> dict:
+    """What the figures were measured on."""
+    import numpy
+    import scipy
+
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+            "numpy": numpy.__version__, "scipy": scipy.__version__,
+            "system": f"{platform.system()} {platform.release()}"}
+
+
+def table(results: dict) -> str:
+    """The results beside the paper's Table 1, as text."""
+    lines = [f"{'':9} {'tris':>6} {'src':>5} | {'blending s':>17} | {'factorize s':>17} | "
+             f"{'solve ms/frame':>17} | {'warp':>5} {'corr':>5} {'interp':>6} | "
+             f"{'cold':>6} {'scribble':>8} {'ratio':>5} {'pose ms':>7} {'peak MB':>7}",
+             f"{'':9} {'':>6} {'':>5} | {'ours':>8} {'paper':>8} | {'ours':>8} {'paper':>8} | "
+             f"{'ours':>8} {'paper':>8} | {'s':>5} {'s':>5} {'ms/fr':>6} | {'s':>6} {'s':>8} "
+             f"{'':>5} {'':>7} {'':>7}"]
+    for size, r in results.items():
+        _, blending, factorization, solve = PAPER[size]
+        lines.append(
+            f"{size:9} {r['triangles']:>6} {r['source'][:5]:>5} | {r['blend_weights_s']:8.3f} "
+            f"{blending:8.3f} | {r['factorization_s']:8.3f} {factorization:8.3f} | "
+            f"{1000 * r['solve_per_frame_s']:8.1f} {1000 * solve:8.1f} | {r['warp_s']:5.2f} "
+            f"{r['correspondence_s']:5.2f} {1000 * r['interpolate_per_frame_s']:6.1f} | "
+            f"{r['cold_run_s']:6.2f} {r['scribble_change_s']:8.3f} {r['cold_over_rescribble']:5.1f} "
+            f"{1000 * r['pose_edit_s']:7.1f} {r['peak_rss_mb']:7.0f}")
+    lines.append("Paper: C++ on a Pentium 4 3.4 GHz (Table 1). Ours: medians; "
+                 f"{FRAMES} frames; one process per size.")
+    return "\n".join(lines)
+
+
+def run_bench(sizes: list[str], data: Path, repeats: int, json_path: str | None) -> int:
+    """Measure each size in a child process, print the table, write the JSON."""
+    results = {}
+    for size in sizes:
+        print(f"measuring {size} ...", file=sys.stderr, flush=True)
+        child = subprocess.run([sys.executable, "-m", "animsynth.runtime.bench", size, str(data),
+                                str(repeats)], capture_output=True, text=True)
+        if child.returncode != 0:
+            print(child.stderr, file=sys.stderr)
+            return 1
+        results[size] = json.loads(child.stdout.strip().splitlines()[-1])
+    report = {"machine": machine(), "sizes": results}
+    print(table(results))
+    if json_path:
+        Path(json_path).write_text(json.dumps(report, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    size_arg, data_arg, repeats_arg = sys.argv[1:4]
+    print(json.dumps(measure(size_arg, Path(data_arg), int(repeats_arg))))
