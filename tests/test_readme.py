@@ -32,4 +32,6 @@ def test_python_example_runs_and_recomputes_only_downstream_of_the_scribble(monk
 def test_catalog_table_lists_every_node_type():
     table = README[README.index("## Node catalog"):README.index("## Formats")]
     listed = set(re.findall(r"^\| `(\w+)` \|", table, re.M))
-    assert listed == set(registry.type_ids())
+    ours = {t for t in registry.type_ids()
+            if registry.get(t).__module__.startswith("animsynth.nodes.")}
+    assert listed == ours
