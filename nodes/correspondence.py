@@ -35,7 +35,7 @@ from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.gradients import PolarGradients
 from animsynth.nodes.mesh import bounding_box_diagonal, check_mesh, face_centroids, face_normals
-from animsynth.nodes.rotations import polar_decomposition
+from animsynth.nodes.rotations import polar_rotations
 from scipy.spatial import cKDTree
 
 RADIUS = 0.02
@@ -156,16 +156,20 @@ def map_gradients(correspondence: sp.csr_matrix, gradients: np.ndarray) -> np.nd
     """
     if gradients.ndim != 4 or gradients.shape[2:] != (3, 3):
         raise InvalidInput(f"gradients have shape {gradients.shape}, expected (k, m, 3, 3)")
-    per_face = np.moveaxis(gradients, 1, 0)
-    return np.moveaxis(map_face_field(correspondence, per_face), 0, 1)
+    # Frame by frame: moving the face axis first would copy the whole (k, m) field.
+    mapped = np.empty((len(gradients), correspondence.shape[0], 3, 3))
+    for frame, out in zip(gradients, mapped):
+        out[:] = map_face_field(correspondence, frame)
+    return mapped
 
 
 def map_polar_gradients(correspondence: sp.csr_matrix, gradients: PolarGradients) -> PolarGradients:
-    """Source gradients and their polar parts carried onto the target faces.
+    """Source gradients and their polar rotations carried onto the target faces.
 
     A target face with one compatible source face takes that face's gradient
-    and factors as they are; the others average the matrices
-    (:func:`map_gradients`) and decompose the averages.
+    and rotation as they are; the others average the matrices
+    (:func:`map_gradients`) and decompose the averages, once, upstream of
+    every scribble.
 
     Parameters
     ----------
@@ -187,14 +191,11 @@ def map_polar_gradients(correspondence: sp.csr_matrix, gradients: PolarGradients
     averaged = np.flatnonzero(~single)
     matrices = np.empty((gradients.n_frames, csr.shape[0], 3, 3))
     rotations = np.empty((gradients.n_frames, csr.shape[0], 4))
-    stretches = np.empty_like(matrices)
     matrices[:, single] = gradients.matrices[:, source]
-    rotations[:, single] = gradients.rotations[:, source]
-    stretches[:, single] = gradients.stretches[:, source]
-    mean = map_gradients(csr[averaged], gradients.matrices)
-    matrices[:, averaged] = mean
-    rotations[:, averaged], stretches[:, averaged] = polar_decomposition(mean)
-    return PolarGradients(matrices, rotations, stretches)
+    rotations[:, single] = gradients.polar_at(source)[0]
+    matrices[:, averaged] = map_gradients(csr[averaged], gradients.matrices)
+    rotations[:, averaged] = polar_rotations(matrices[:, averaged])
+    return PolarGradients(matrices, rotations)
 
 
 @register

@@ -24,7 +24,7 @@ import numpy as np
 from animsynth.graph import In, Node, Out, register, types
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import face_cross_products
-from animsynth.nodes.rotations import polar_decomposition
+from animsynth.nodes.rotations import polar_decomposition, polar_rotations, polar_stretches
 
 # Relative to the largest face, a face whose doubled area is below this is
 # treated as degenerate: its frame cannot be inverted meaningfully.
@@ -112,49 +112,49 @@ def deformation_gradients(
 
 @dataclass(frozen=True, eq=False)
 class PolarGradients:
-    """Deformation gradients with their polar decompositions D = R S.
+    """Deformation gradients D, with the rotations of their polar decompositions D = R S.
 
     Attributes
     ----------
     matrices : (k, m, 3, 3) float64 array, D
-    rotations : (k, m, 4) float64 array, R as unit quaternions w-x-y-z
-    stretches : (k, m, 3, 3) float64 array, S, symmetric
+    rotations : (k, m, 4) float64 array of unit quaternions w-x-y-z (R), or None
+        when not decomposed (then :meth:`polar_at` decomposes the faces it is
+        asked for)
 
-    ``matrices`` is kept alongside its factors so that faces which need no
-    interpolation are passed on bit for bit.
+    Only D and R are stored: S = R^T D costs one small product where it is
+    needed (the faces being interpolated), and leaving it out saves 40% of
+    the memory of a (k, m) field, hundreds of megabytes at the paper's sizes.
+    D is kept so that faces which need no interpolation pass through bit for
+    bit and the transfer needs no recomposition.
     """
 
     matrices: np.ndarray
-    rotations: np.ndarray
-    stretches: np.ndarray
+    rotations: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        for name in ("matrices", "rotations", "stretches"):
-            object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=np.float64))
+        object.__setattr__(self, "matrices", np.asarray(self.matrices, dtype=np.float64))
+        if self.rotations is not None:
+            object.__setattr__(self, "rotations", np.asarray(self.rotations, dtype=np.float64))
         k_m = self.matrices.shape[:-2]
-        if (
-            self.matrices.ndim != 4
-            or self.matrices.shape[-2:] != (3, 3)
-            or self.rotations.shape != k_m + (4,)
-            or self.stretches.shape != k_m + (3, 3)
-        ):
+        if (self.matrices.ndim != 4 or self.matrices.shape[-2:] != (3, 3)
+                or (self.rotations is not None and self.rotations.shape != k_m + (4,))):
+            rotations = None if self.rotations is None else self.rotations.shape
             raise InvalidInput(
                 f"polar gradients have shapes matrices {self.matrices.shape}, rotations "
-                f"{self.rotations.shape}, stretches {self.stretches.shape}; expected "
-                "(k, m, 3, 3), (k, m, 4), (k, m, 3, 3)"
+                f"{rotations}; expected (k, m, 3, 3) and (k, m, 4)"
             )
 
     @classmethod
     def from_matrices(cls, matrices: np.ndarray) -> PolarGradients:
         """Decompose gradients (k, m, 3, 3) once; see :func:`polar_decomposition`."""
-        return cls(matrices, *polar_decomposition(matrices))
+        return cls(matrices, polar_rotations(matrices))
 
     @classmethod
     def identity(cls, n_frames: int, n_faces: int) -> PolarGradients:
         """The rest pose: identity gradients, as read-only broadcast views (no memory)."""
         eye = np.broadcast_to(np.eye(3), (n_frames, n_faces, 3, 3))
         unit = np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0]), (n_frames, n_faces, 4))
-        return cls(eye, unit, eye)
+        return cls(eye, unit)
 
     @property
     def n_frames(self) -> int:
@@ -164,26 +164,42 @@ class PolarGradients:
     def n_faces(self) -> int:
         return int(self.matrices.shape[1])
 
+    def polar_at(self, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Polar factors of the given faces in every frame.
+
+        Parameters
+        ----------
+        faces : (j,) int array
+
+        Returns
+        -------
+        rotations : (k, j, 4) float64 array, unit quaternions
+        stretches : (k, j, 3, 3) float64 array, symmetric
+        """
+        matrices = self.matrices[:, faces]
+        if self.rotations is None:
+            return polar_decomposition(matrices)
+        rotations = self.rotations[:, faces]
+        return rotations, polar_stretches(matrices, rotations)
+
     def take_faces(self, indices: np.ndarray) -> PolarGradients:
         """The faces at ``indices`` ((j,) int array), in that order, every frame."""
-        return PolarGradients(
-            self.matrices[:, indices], self.rotations[:, indices], self.stretches[:, indices]
-        )
+        rotations = None if self.rotations is None else self.rotations[:, indices]
+        return PolarGradients(self.matrices[:, indices], rotations)
 
     def take_frames(self, indices: np.ndarray) -> PolarGradients:
         """The frames at ``indices`` ((j,) int array), e.g. a layer's time mapping."""
-        return PolarGradients(
-            self.matrices[indices], self.rotations[indices], self.stretches[indices]
-        )
+        rotations = None if self.rotations is None else self.rotations[indices]
+        return PolarGradients(self.matrices[indices], rotations)
 
 
 @register
 class Gradients(Node):
-    """Deformation gradients of every face in every frame, with their polar parts."""
+    """Deformation gradients of every face in every frame, with their polar rotations."""
 
     type_id = "gradients"
     inputs = {"animation": In(types.Animation, doc="frames over one reference mesh")}
-    outputs = {"gradients": Out(types.Gradients, doc="(k, m) D = R S, decomposed once here")}
+    outputs = {"gradients": Out(types.Gradients, doc="(k, m) D and R of D = R S, decomposed once")}
 
     def compute(self, ctx, animation):
         matrices = deformation_gradients(animation.reference.vertices, animation.reference.faces,

@@ -24,26 +24,15 @@ import numpy as np
 from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.gradients import PolarGradients
-from animsynth.nodes.rotations import matrices_from_quaternions, polar_decomposition, slerp
+from animsynth.nodes.rotations import matrices_from_quaternions, slerp
 
-_IDENTITY_QUATERNION = np.array([1.0, 0.0, 0.0, 0.0])
-
-# Both kernels work one frame at a time: at the paper's sizes the temporaries
-# of all frames at once are hundreds of megabytes each, and several times
-# slower to fill than the cache-sized ones of a single frame.
-
-
-def _interpolated_polar(
-    start_rotations: np.ndarray,
-    start_stretches: np.ndarray,
-    end_rotations: np.ndarray,
-    end_stretches: np.ndarray,
-    t: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """SLERP of (p, 4) rotations and lerp of (p, 3, 3) stretches by t (p,)."""
-    rotations = slerp(start_rotations, end_rotations, t)
+def _interpolated(start_rotations: np.ndarray, start_stretches: np.ndarray,
+                  end_rotations: np.ndarray, end_stretches: np.ndarray,
+                  t: np.ndarray) -> np.ndarray:
+    """R S from SLERP of rotations (k, p, 4) and lerp of stretches (k, p, 3, 3) by t (p,)."""
+    rotations = slerp(start_rotations, end_rotations, np.broadcast_to(t, start_rotations.shape[:-1]))
     stretches = (1.0 - t)[:, None, None] * start_stretches + t[:, None, None] * end_stretches
-    return rotations, stretches
+    return matrices_from_quaternions(rotations) @ stretches
 
 
 def _check_weights(weights: np.ndarray, n_faces: int) -> np.ndarray:
@@ -74,8 +63,7 @@ def blend_gradients(
     """Interpolate two gradient fields face by face (section 3.2.2).
 
     For weight w: R = slerp(R_base, R_layer, w), S = (1 - w) S_base + w S_layer,
-    D = R S. The result carries its own factors, so it can be blended again
-    without another polar decomposition.
+    D = R S. Only faces of fractional weight are decomposed and interpolated.
 
     Parameters
     ----------
@@ -85,8 +73,8 @@ def blend_gradients(
 
     Returns
     -------
-    PolarGradients, (k, m); faces with weight exactly 0 (1) hold the base's
-    (layer's) arrays unchanged.
+    PolarGradients, (k, m), without rotations; faces with weight exactly 0
+    (1) hold the base's (layer's) matrices bit for bit.
 
     Raises
     ------
@@ -97,30 +85,17 @@ def blend_gradients(
     weights = _check_weights(weights, base.n_faces)
     full = np.flatnonzero(weights == 1)
     mixed = np.flatnonzero((weights > 0) & (weights < 1))
-    t = weights[mixed]
     matrices = np.array(base.matrices)
-    rotations = np.array(base.rotations)
-    stretches = np.array(base.stretches)
-    for j in range(base.n_frames):
-        matrices[j, full] = layer.matrices[j, full]
-        rotations[j, full] = layer.rotations[j, full]
-        stretches[j, full] = layer.stretches[j, full]
-        q, s = _interpolated_polar(
-            base.rotations[j, mixed],
-            base.stretches[j, mixed],
-            layer.rotations[j, mixed],
-            layer.stretches[j, mixed],
-            t,
-        )
-        rotations[j, mixed] = q
-        stretches[j, mixed] = s
-        matrices[j, mixed] = matrices_from_quaternions(q) @ s
-    return PolarGradients(matrices, rotations, stretches)
+    matrices[:, full] = layer.matrices[:, full]
+    if len(mixed):
+        matrices[:, mixed] = _interpolated(*base.polar_at(mixed), *layer.polar_at(mixed),
+                                           weights[mixed])
+    return PolarGradients(matrices)
 
 
 def compound_gradients(
-    base: np.ndarray, layer: PolarGradients, weights: np.ndarray
-) -> np.ndarray:
+    base: PolarGradients, layer: PolarGradients, weights: np.ndarray
+) -> PolarGradients:
     """Multiply a layer's gradients, weighted against the identity, onto a base.
 
     D = D_base L_w with L_w = slerp(I, R_layer, w) ((1 - w) I + w S_layer).
@@ -131,57 +106,32 @@ def compound_gradients(
 
     Parameters
     ----------
-    base : (k, m, 3, 3) float array, base gradients (the identity for the rest pose)
+    base : PolarGradients, (k, m), the identity for the rest pose
     layer : PolarGradients, (k, m)
     weights : (m,) float array in [0, 1]
 
     Returns
     -------
-    (k, m, 3, 3) float64 array; the base unchanged where the weight is 0,
-    D_base D_layer where it is 1. Decompose it
-    (:meth:`PolarGradients.from_matrices`) to blend over it.
+    PolarGradients, (k, m), without rotations; the base's matrices where the
+    weight is 0, D_base D_layer where it is 1.
 
     Raises
     ------
     InvalidInput
         mismatched frame or face counts, weights of the wrong shape or outside [0, 1].
     """
-    base = np.asarray(base, dtype=np.float64)
-    _check_same_shape(base.shape[:2], layer.matrices.shape[:2])
+    _check_same_shape(base.matrices.shape[:2], layer.matrices.shape[:2])
     weights = _check_weights(weights, layer.n_faces)
     full = np.flatnonzero(weights == 1)
     mixed = np.flatnonzero((weights > 0) & (weights < 1))
-    t = weights[mixed]
-    result = np.array(base)
-    for j in range(layer.n_frames):
-        result[j, full] = base[j, full] @ layer.matrices[j, full]
-        q, s = _interpolated_polar(
-            _IDENTITY_QUATERNION, np.eye(3), layer.rotations[j, mixed], layer.stretches[j, mixed], t
-        )
-        result[j, mixed] = base[j, mixed] @ (matrices_from_quaternions(q) @ s)
-    return result
-
-
-def compound_polar(base: PolarGradients, layer: PolarGradients, weights: np.ndarray) -> PolarGradients:
-    """:func:`compound_gradients` with the result's polar parts, for blending over it.
-
-    Faces of weight 0 keep the base's factors; only the others are decomposed.
-
-    Parameters
-    ----------
-    base, layer : PolarGradients, (k, m)
-    weights : (m,) float array in [0, 1]
-
-    Returns
-    -------
-    PolarGradients, (k, m)
-    """
-    matrices = compound_gradients(base.matrices, layer, weights)
-    changed = np.flatnonzero(np.asarray(weights) > 0)
-    rotations = np.array(base.rotations)
-    stretches = np.array(base.stretches)
-    rotations[:, changed], stretches[:, changed] = polar_decomposition(matrices[:, changed])
-    return PolarGradients(matrices, rotations, stretches)
+    matrices = np.array(base.matrices)
+    matrices[:, full] = base.matrices[:, full] @ layer.matrices[:, full]
+    if len(mixed):
+        rest = PolarGradients.identity(base.n_frames, len(mixed))
+        weighted = _interpolated(rest.rotations, rest.matrices, *layer.polar_at(mixed),
+                                 weights[mixed])
+        matrices[:, mixed] = base.matrices[:, mixed] @ weighted
+    return PolarGradients(matrices)
 
 
 WRAPS = ("clamp", "loop")
@@ -252,14 +202,16 @@ def retimed(gradients: PolarGradients, lower: np.ndarray, upper: np.ndarray,
     -------
     PolarGradients, (j, m)
     """
-    result = gradients.take_frames(lower)
+    between = np.flatnonzero(fraction > 0)
+    if len(between) == 0 and np.array_equal(lower, np.arange(gradients.n_frames)):
+        return gradients  # shown frame for frame
+    matrices = gradients.matrices[lower]
     everywhere = np.ones(gradients.n_faces)
-    for j in np.flatnonzero(fraction > 0):
-        between = blend_gradients(gradients.take_frames(lower[j:j + 1]),
-                                  gradients.take_frames(upper[j:j + 1]), fraction[j] * everywhere)
-        result.matrices[j], result.rotations[j], result.stretches[j] = (
-            between.matrices[0], between.rotations[0], between.stretches[0])
-    return result
+    for j in between:
+        matrices[j] = blend_gradients(gradients.take_frames(lower[j:j + 1]),
+                                      gradients.take_frames(upper[j:j + 1]),
+                                      fraction[j] * everywhere).matrices[0]
+    return PolarGradients(matrices)
 
 
 def held_frames(gradients: PolarGradients, n_frames: int) -> PolarGradients:
@@ -301,15 +253,13 @@ def apply_layer(base: PolarGradients | None, layer: PolarGradients, weights: np.
         base = PolarGradients.identity(n_frames, layer.n_faces)
     base = held_frames(base, n_frames)
     timed = retimed(layer, lower[active], upper[active], fraction[active])
-    combine = blend_gradients if mode == "blend" else compound_polar
+    combine = blend_gradients if mode == "blend" else compound_gradients
     if active.all():
         return combine(base, timed, weights)
     shown = np.flatnonzero(active)
-    mixed = combine(base.take_frames(shown), timed, weights)
-    result = base.take_frames(np.arange(n_frames))
-    result.matrices[shown], result.rotations[shown], result.stretches[shown] = (
-        mixed.matrices, mixed.rotations, mixed.stretches)
-    return result
+    matrices = np.array(base.matrices)
+    matrices[shown] = combine(base.take_frames(shown), timed, weights).matrices
+    return PolarGradients(matrices)
 
 
 class LayerNode(Node):

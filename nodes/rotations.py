@@ -267,6 +267,47 @@ def nearest_rotations(matrices: np.ndarray) -> np.ndarray:
     return rotations.reshape(matrices.shape)
 
 
+def polar_rotations(matrices: np.ndarray) -> np.ndarray:
+    """The rotations R of the polar decompositions D = R S, as quaternions.
+
+    Parameters
+    ----------
+    matrices : (..., 3, 3) float array, D
+
+    Returns
+    -------
+    (..., 4) float array, unit quaternions w-x-y-z, w >= 0
+    """
+    matrices = np.asarray(matrices, dtype=np.float64)
+    flat = matrices.reshape(-1, 3, 3)
+    rotations = np.empty((len(flat), 4))
+    # In chunks: the conversions' temporaries for all frames of a large mesh
+    # at once would take gigabytes and run several times slower.
+    for start in range(0, len(flat), _POLAR_CHUNK):
+        chunk = slice(start, start + _POLAR_CHUNK)
+        rotations[chunk] = quaternions_from_matrices(nearest_rotations(flat[chunk]))
+    return rotations.reshape(matrices.shape[:-2] + (4,))
+
+
+def polar_stretches(matrices: np.ndarray, rotations: np.ndarray) -> np.ndarray:
+    """The stretches S = R^T D of polar decompositions whose rotations are known.
+
+    S comes from the rotation the quaternion actually encodes, so that R S = D
+    holds up to the (round-off) asymmetry removed here.
+
+    Parameters
+    ----------
+    matrices : (..., 3, 3) float array, D
+    rotations : (..., 4) float array, R as unit quaternions
+
+    Returns
+    -------
+    (..., 3, 3) float array, symmetric
+    """
+    stretches = np.swapaxes(matrices_from_quaternions(rotations), -1, -2) @ matrices
+    return 0.5 * (stretches + np.swapaxes(stretches, -1, -2))
+
+
 def polar_decomposition(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Polar decomposition D = R S of 3x3 matrices, R a proper rotation.
 
@@ -282,18 +323,5 @@ def polar_decomposition(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         module docstring). ``matrices_from_quaternions(rotations) @ stretches``
         equals D to round-off.
     """
-    matrices = np.asarray(matrices, dtype=np.float64)
-    flat = matrices.reshape(-1, 3, 3)
-    rotations = np.empty((len(flat), 4))
-    stretches = np.empty_like(flat)
-    # In chunks: the conversions' temporaries for all frames of a large mesh
-    # at once would take gigabytes and run several times slower.
-    for start in range(0, len(flat), _POLAR_CHUNK):
-        chunk = slice(start, start + _POLAR_CHUNK)
-        q = quaternions_from_matrices(nearest_rotations(flat[chunk]))
-        # S from the rotation the quaternion actually encodes, so that R S = D
-        # is exact up to the (round-off) asymmetry removed here.
-        s = np.swapaxes(matrices_from_quaternions(q), -1, -2) @ flat[chunk]
-        rotations[chunk] = q
-        stretches[chunk] = 0.5 * (s + np.swapaxes(s, -1, -2))
-    return rotations.reshape(matrices.shape[:-2] + (4,)), stretches.reshape(matrices.shape)
+    rotations = polar_rotations(matrices)
+    return rotations, polar_stretches(np.asarray(matrices, dtype=np.float64), rotations)

@@ -79,7 +79,7 @@ def value_nbytes(value: Any) -> int:
 class MemoryCache:
     """Least-recently-used entries, evicted when their values exceed ``max_bytes``."""
 
-    def __init__(self, max_bytes: int = 4 << 30) -> None:
+    def __init__(self, max_bytes: int = 3 << 29) -> None:
         self.max_bytes = max_bytes
         self._entries: OrderedDict[str, tuple[Entry, int]] = OrderedDict()
         self.nbytes = 0

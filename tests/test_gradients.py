@@ -180,14 +180,14 @@ def test_polar_gradients_identity_and_from_matrices_agree():
     identity = PolarGradients.identity(2, 5)
     decomposed = PolarGradients.from_matrices(np.broadcast_to(np.eye(3), (2, 5, 3, 3)))
     assert np.allclose(decomposed.rotations, identity.rotations)
-    assert np.allclose(decomposed.stretches, identity.stretches)
+    assert np.allclose(decomposed.polar_at(np.arange(5))[1], identity.matrices)
     picked = decomposed.take_frames(np.array([1, 1, 0]))
     assert picked.n_frames == 3 and picked.n_faces == 5
 
 
 def test_polar_gradients_reject_inconsistent_shapes():
     with pytest.raises(InvalidInput, match="expected"):
-        PolarGradients(np.zeros((2, 5, 3, 3)), np.zeros((2, 4, 4)), np.zeros((2, 5, 3, 3)))
+        PolarGradients(np.zeros((2, 5, 3, 3)), np.zeros((2, 4, 4)))
 
 
 @pytest.mark.slow
@@ -200,6 +200,7 @@ def test_polar_of_horse_gallop_gradients_reconstructs_them():
         data["reference"].astype(float), data["faces"].astype(np.int64), data["frames"][:8]
     )
     polar = PolarGradients.from_matrices(gradients)
-    r = matrices_from_quaternions(polar.rotations)
+    rotations, stretches = polar.polar_at(np.arange(polar.n_faces))
+    r = matrices_from_quaternions(rotations)
     assert_proper_rotations(r)
-    assert np.allclose(r @ polar.stretches, gradients, atol=1e-12)
+    assert np.allclose(r @ stretches, gradients, atol=1e-12)
