@@ -41,7 +41,7 @@ import scipy.sparse as sp
 from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import (
-    SparseCholesky,
+    SPDSolver,
     bounding_box_diagonal,
     check_mesh,
     face_adjacency,
@@ -122,7 +122,7 @@ class PartitionBlend:
         # Pieces without a stiff face are held at 0 so that the system stays definite.
         self.held = self.stiff | ~_held_anywhere(laplacian, self.stiff)
         self.kappa = float(kappa)
-        self._solver = SparseCholesky(smooth_weights_matrix(laplacian, self.held, self.kappa))
+        self._solver = SPDSolver(smooth_weights_matrix(laplacian, self.held, self.kappa))
         self.factorizations = 1
 
     def weights(self, selected: np.ndarray) -> np.ndarray:
@@ -210,7 +210,7 @@ def geodesic_weights(
     held = scribbled | far
     matrix = smooth_weights_matrix(face_graph_laplacian(faces), held, kappa)
     target = scribbled.astype(np.float64)
-    return held_exactly(SparseCholesky(matrix).solve(kappa * target), held, target)
+    return held_exactly(SPDSolver(matrix).solve(kappa * target), held, target)
 
 
 def held_exactly(weights: np.ndarray, held: np.ndarray, target: np.ndarray) -> np.ndarray:

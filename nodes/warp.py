@@ -17,7 +17,7 @@ not symmetric, so it is solved through its normal equations
     (L^T L + w C^T C) V' = w C^T c,
 
 which are symmetric positive definite once every connected part of the mesh
-has a marker, and are factored once by a sparse Cholesky.
+has a marker, and are factored once (:class:`~animsynth.nodes.mesh.SPDSolver`).
 
 Scale. L carries 1/length (its weights divide by edge lengths) while the
 marker term carries length^2, so the balance between the two, and with it
@@ -37,7 +37,7 @@ from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.gradients import degenerate_faces
 from animsynth.nodes.mesh import (
     Mesh,
-    SparseCholesky,
+    SPDSolver,
     bounding_box_diagonal,
     check_mesh,
     vertex_normals,
@@ -181,7 +181,7 @@ def least_squares_mesh(
     rhs = np.zeros((n, 3))
     np.add.at(rhs, constrained, weight[:, None] * positions / unit)
     rhs[isolated] = vertices[isolated] / diagonal
-    return SparseCholesky(matrix).solve(rhs) * unit
+    return SPDSolver(matrix).solve(rhs) * unit
 
 
 def _reject_unconstrained_parts(
