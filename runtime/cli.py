@@ -14,7 +14,9 @@ import argparse
 import importlib
 import json
 import os
+import signal
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Sequence
@@ -101,8 +103,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C so that every temp file is cleaned up on the way out."""
+
+
+def _terminate(signum, frame) -> None:
+    raise Terminated()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate)
     try:
         load_plugins()
         return COMMANDS[args.command](args)
@@ -112,9 +124,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as error:
         print(f"animsynth: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print("animsynth: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as interrupt:
+        # Cache entries and outputs are renamed into place whole, so whatever was
+        # finished is kept and the next run resumes from it.
+        print("animsynth: interrupted; finished nodes are cached", file=sys.stderr)
+        return 143 if isinstance(interrupt, Terminated) else 130
 
 
 def print_problems(error: GraphError) -> None:

@@ -166,15 +166,19 @@ class Save(Node):
     inputs = {"x": In(types.Number)}
     outputs = {"path": Out(types.File)}
     params = {"path": Param("output_path", doc="where to write"),
-              "fail_midway": Param("bool", False, doc="raise after writing half")}
+              "fail_midway": Param("bool", False, doc="raise after writing half"),
+              "pause": Param("float", 0.0, range=(0, 60), doc="seconds to wait after half")}
 
-    def compute(self, ctx, x, path, fail_midway):
+    def compute(self, ctx, x, path, fail_midway, pause):
         CALLS[ctx.node_id] += 1
         folder = os.path.dirname(path)
         fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-")
         try:
             with os.fdopen(fd, "w") as handle:
                 handle.write(" ".join(map(repr, x[: len(x) // 2].tolist())))
+                handle.flush()
+                ctx.progress(1, 2, "half written")
+                time.sleep(pause)
                 if fail_midway:
                     raise InputError("disk full (simulated)")
                 handle.write(" " + " ".join(map(repr, x[len(x) // 2:].tolist())))
