@@ -40,6 +40,8 @@ class Add(Node):
 
     def compute(self, ctx, a, b):
         CALLS[ctx.node_id] += 1
+        if a.shape != b.shape:
+            raise InputError(f"cannot add arrays of shapes {a.shape} and {b.shape}")
         return a + b
 
 
@@ -69,6 +71,8 @@ class Total(Node):
 
     def compute(self, ctx, xs):
         CALLS[ctx.node_id] += 1
+        if len({x.shape for x in xs}) > 1:
+            raise InputError(f"cannot add arrays of shapes {[x.shape for x in xs]}")
         return sum(xs)
 
 
