@@ -189,12 +189,16 @@ def map_polar_gradients(correspondence: sp.csr_matrix, gradients: PolarGradients
     if single.all():
         return gradients.take_faces(source)
     averaged = np.flatnonzero(~single)
+    mean = csr[averaged]
     matrices = np.empty((gradients.n_frames, csr.shape[0], 3, 3))
     rotations = np.empty((gradients.n_frames, csr.shape[0], 4))
     matrices[:, single] = gradients.matrices[:, source]
     rotations[:, single] = gradients.polar_at(source)[0]
-    matrices[:, averaged] = map_gradients(csr[averaged], gradients.matrices)
-    rotations[:, averaged] = polar_rotations(matrices[:, averaged])
+    # Frame by frame, so that no temporary is the size of the whole field.
+    for frame in range(gradients.n_frames):
+        averages = map_face_field(mean, gradients.matrices[frame])
+        matrices[frame, averaged] = averages
+        rotations[frame, averaged] = polar_rotations(averages)
     return PolarGradients(matrices, rotations)
 
 

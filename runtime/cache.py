@@ -56,16 +56,16 @@ class Entry:
         return True
 
 
-def value_nbytes(value: Any) -> int:
+def value_nbytes(value: Any, depth: int = 0) -> int:
     """Rough memory footprint of a value: array bytes plus a small overhead per object."""
     if isinstance(value, np.ndarray):
         return value.nbytes + 112
     if isinstance(value, (list, tuple)):
-        return 64 + sum(value_nbytes(v) for v in value)
+        return 64 + sum(value_nbytes(v, depth) for v in value)
     if isinstance(value, dict):
-        return 64 + sum(value_nbytes(v) for v in value.values())
+        return 64 + sum(value_nbytes(v, depth) for v in value.values())
     if hasattr(value, "__dataclass_fields__"):
-        return 64 + sum(value_nbytes(getattr(value, f)) for f in value.__dataclass_fields__)
+        return 64 + sum(value_nbytes(getattr(value, f), depth) for f in value.__dataclass_fields__)
     nbytes = getattr(value, "nbytes", None)
     if isinstance(nbytes, (int, np.integer)):
         return int(nbytes)
@@ -73,37 +73,69 @@ def value_nbytes(value: Any) -> int:
     if isinstance(data, np.ndarray):  # scipy sparse
         return sum(getattr(value, a).nbytes for a in ("data", "indices", "indptr")
                    if isinstance(getattr(value, a, None), np.ndarray))
+    if depth < 3 and hasattr(value, "__dict__"):
+        # Solvers and the like: what they hold in arrays (memory a C library
+        # keeps out of sight cannot be counted).
+        return 64 + sum(value_nbytes(v, depth + 1) for v in vars(value).values())
     return sys.getsizeof(value)
 
 
 class MemoryCache:
-    """Least-recently-used entries, evicted when their values exceed ``max_bytes``."""
+    """Least-recently-used entries, their values evicted when they exceed ``max_bytes``.
 
-    def __init__(self, max_bytes: int = 3 << 29) -> None:
+    Evicting drops an entry's values but keeps its output hashes (a few
+    hundred bytes), up to ``max_hashes`` of them: the hashes are all a cached
+    node contributes to the keys downstream, so a node whose values were
+    evicted still counts as cached, and only a node that needs its values
+    recomputes it.
+    """
+
+    def __init__(self, max_bytes: int = 3 << 28, max_hashes: int = 100_000) -> None:
         self.max_bytes = max_bytes
+        self.max_hashes = max_hashes
         self._entries: OrderedDict[str, tuple[Entry, int]] = OrderedDict()
+        self._hashes: OrderedDict[str, Entry] = OrderedDict()
         self.nbytes = 0
 
     def get(self, key: str) -> Entry | None:
+        """The entry (values included, when still held), marked as recently used."""
         item = self._entries.get(key)
-        if item is None:
-            return None
-        self._entries.move_to_end(key)
-        return item[0]
+        if item is not None:
+            self._entries.move_to_end(key)
+            return item[0]
+        stub = self._hashes.get(key)
+        if stub is not None:
+            self._hashes.move_to_end(key)
+        return stub
 
     def put(self, key: str, entry: Entry) -> None:
         self.discard(key)
         size = value_nbytes(entry.values)
         self._entries[key] = (entry, size)
         self.nbytes += size
-        while self.nbytes > self.max_bytes and len(self._entries) > 1:
-            old_key = next(iter(self._entries))
-            self.discard(old_key)
+        if self.nbytes <= self.max_bytes:
+            return
+        # Least recently used first, but large values before small ones: a small
+        # value (a mesh, a selection) frees little and is often read again.
+        large = [k for k, (_, n) in self._entries.items() if n > self.max_bytes // 64]
+        for old_key in large + list(self._entries):
+            if self.nbytes <= self.max_bytes or old_key == key:
+                break
+            if old_key in self._entries:
+                self._evict(old_key)
+
+    def _evict(self, key: str) -> None:
+        entry, size = self._entries.pop(key)
+        self.nbytes -= size
+        self._hashes[key] = Entry(entry.hashes, {}, entry.files)
+        if len(self._hashes) > self.max_hashes:
+            self._hashes.popitem(last=False)
 
     def discard(self, key: str) -> None:
         item = self._entries.pop(key, None)
         if item is not None:
             self.nbytes -= item[1]
+        self._hashes.pop(key, None)
 
     def __contains__(self, key: str) -> bool:
         return key in self._entries

@@ -119,6 +119,8 @@ class Execution:
     # -- the walk ---------------------------------------------------------------------
     def run(self, targets: list[str] | None = None) -> dict[str, NodeState]:
         needed = scheduler.needed_nodes(self.dag, targets)
+        readers = scheduler.readers_left(self.dag, needed)
+        kept = set(targets) if targets is not None else {n for n in needed if not readers[n]}
         for node_id in scheduler.execution_order(self.dag, needed):
             state = self.states.setdefault(node_id, NodeState())
             if state.status != "pending":
@@ -136,7 +138,16 @@ class Execution:
                 if failure.node_id != node_id:  # an upstream value had to be recomputed
                     self._finish(node_id, "blocked", 0.0,
                                  error=f"not run: upstream node '{failure.node_id}' failed")
+            self._release_inputs(node_id, readers, kept)
         return self.states
+
+    def _release_inputs(self, node_id: str, readers: dict[str, int], kept: set[str]) -> None:
+        """Let go of the values no node left in this run reads, so the memory cache's
+        limit governs what stays in memory (what it evicted is not held here)."""
+        for upstream in scheduler.upstream(self.dag, node_id):
+            readers[upstream] -= 1
+            if readers[upstream] == 0 and upstream not in kept:
+                self.values.pop(upstream, None)
 
     def _visit(self, node_id: str) -> None:
         spec = self.graph.nodes[node_id]
@@ -175,10 +186,10 @@ class Execution:
         """An output value of a node that has run, loading or recomputing it if needed."""
         spec = self.graph.nodes[node_id]
         port = port or registry.get(spec.type).default_output()
+        key = self.states[node_id].recipe.key
+        entry = self.memory.get(key)  # also marks the entry as recently used
         if node_id in self.values:
             return self.values[node_id][port]
-        key = self.states[node_id].recipe.key
-        entry = self.memory.get(key)
         if entry is not None and port in entry.values:
             self.values[node_id] = entry.values
             return entry.values[port]
@@ -188,7 +199,7 @@ class Execution:
                 self.memory.put(key, Entry(self.states[node_id].hashes, stored))
                 self.values[node_id] = stored
                 return stored[port]
-        self._compute(node_id, reason="its cached outputs are not kept in this process")
+        self._compute(node_id, reason="its cached outputs are not kept (memory-only, or evicted)")
         return self.values[node_id][port]
 
     def _input_values(self, spec: NodeSpec) -> dict[str, Any]:

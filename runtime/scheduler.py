@@ -36,6 +36,7 @@ def upstream(dag: nx.DiGraph, node: str) -> list[str]:
     return list(dag.predecessors(node))
 
 
-def blocked_by(dag: nx.DiGraph, failed: str, nodes: set[str]) -> set[str]:
-    """The nodes among ``nodes`` that cannot run because ``failed`` did not."""
-    return nx.descendants(dag, failed) & nodes
+def readers_left(dag: nx.DiGraph, nodes: set[str]) -> dict[str, int]:
+    """For each of ``nodes``, how many of ``nodes`` read its outputs."""
+    return {node: sum(1 for reader in dag.successors(node) if reader in nodes)
+            for node in nodes}
