@@ -4,12 +4,13 @@ Importing this package registers the picture nodes (``render_field``,
 ``render_partition``, ``render_pair``, ``render_filmstrip``,
 ``render_animation``). The pieces, each a module:
 
-- ``camera``: automatic framing of a bounding box from azimuth and elevation;
+- ``camera``: automatic framing of the points from azimuth and elevation;
 - ``shading``: face colours (heat map, partition palette) and the headlight,
   baked into per-corner colours so both renderers draw the same picture;
-- ``backend``: open3d's offscreen renderer in a worker process (``worker``),
-  falling back to ``raster``, a numpy z-buffer, when open3d is missing or
-  fails; ``ANIMSYNTH_RENDERER=auto|open3d|software`` chooses;
+- ``backend``: ``raster``, a numpy z-buffer (the default), or open3d's
+  offscreen renderer in a worker process (``worker``) with a fall back to
+  ``raster`` when open3d is missing, fails or stalls;
+  ``ANIMSYNTH_RENDERER=software|open3d`` chooses;
 - ``pictures``: the picture kernels and the PNG/GIF/MP4 writers;
 - ``nodes``: the engine nodes around them.
 

@@ -1,20 +1,26 @@
-"""Choosing a renderer: open3d in a worker process, else the numpy rasterizer.
+"""Choosing a renderer: the numpy rasterizer, or open3d in a worker process.
 
 A picture is a list of :class:`Panel` (a mesh, its corner colours and a
-camera) rendered to images of one size. open3d renders offscreen through
-Filament on Vulkan; where the driver is missing it can abort the whole
-process rather than raise, so it runs in a child process
-(``python -m animsynth.nodes.render.worker JOB.npz OUT.npz``) that gets
-every panel in one file and returns every image in another. If the child
-fails, dies or hangs past a time limit, the panels are rendered by
-:func:`animsynth.nodes.render.raster.rasterize` instead, the failure is
-logged, and open3d is not tried again in this process (a broken driver stays
-broken; trying would cost seconds per picture). Both renderers get colours
-already shaded, so their pictures agree up to edge antialiasing.
+camera) rendered to images of one size. Both renderers get colours already
+shaded, so their pictures agree up to edge antialiasing.
 
 The environment variable ``ANIMSYNTH_RENDERER`` picks the renderer:
-``auto`` (default: open3d when installed, else software), ``open3d`` (fail
-rather than fall back) or ``software``.
+
+- ``software`` (the default): :func:`animsynth.nodes.render.raster.rasterize`,
+  a numpy z-buffer; 0.4 s for an 800x600 picture of the 17k-face horse here.
+- ``open3d``: open3d's offscreen renderer (Filament on Vulkan). A missing
+  driver can abort the whole process rather than raise, so it runs in a
+  child process (``python -m animsynth.nodes.render.worker JOB.npz OUT.npz``)
+  that gets every panel in one file and returns every image in another. If
+  the child fails, dies or outlives its time limit, the panels are rendered
+  in software instead, the reason is logged, and open3d is not tried again
+  in this process (a broken driver stays broken).
+
+Why software is the default: on CPU-only machines open3d draws with Mesa's
+llvmpipe, and there (open3d-cpu 0.20, Mesa 22.3) it costs 1.5 s to start and
+0.05 to 0.15 s a panel when it works, but it spins for 15 to 120 s of CPU on
+some meshes, among them every procedural creature of the demo and small UV
+spheres, while the same pictures take well under a second in software.
 """
 
 from __future__ import annotations
@@ -35,18 +41,18 @@ from animsynth.nodes.render.camera import Camera
 from animsynth.nodes.render.raster import rasterize
 
 RENDERER_ENV = "ANIMSYNTH_RENDERER"
-RENDERERS = ("auto", "open3d", "software")
+RENDERERS = ("software", "open3d")
 SOFTWARE = "software (numpy z-buffer)"
-# Starting open3d costs ~1.5 s and a panel ~0.05 s here; a child far past that is stuck.
-WORKER_TIMEOUT = 30.0
-WORKER_TIMEOUT_PER_PANEL = 1.0
+# Starting open3d costs ~1.5 s and a panel ~0.15 s at most here; a child far past that is stuck.
+WORKER_TIMEOUT = 10.0
+WORKER_TIMEOUT_PER_PANEL = 0.5
 
 log = logging.getLogger("animsynth.render")
 _open3d_failure: str | None = None  # why open3d failed in this process, once it has
 
 
 class RendererUnavailable(RuntimeError):
-    """open3d was asked for explicitly and cannot render here."""
+    """open3d cannot render here: the worker failed, died or timed out."""
 
 
 @dataclass(frozen=True)
@@ -82,8 +88,8 @@ class Rendered:
 
 
 def requested_renderer() -> str:
-    """The renderer ``ANIMSYNTH_RENDERER`` asks for, "auto" when unset."""
-    choice = os.environ.get(RENDERER_ENV, "auto").strip().lower() or "auto"
+    """The renderer ``ANIMSYNTH_RENDERER`` asks for, "software" when unset."""
+    choice = os.environ.get(RENDERER_ENV, "").strip().lower() or "software"
     if choice not in RENDERERS:
         raise InvalidInput(f"{RENDERER_ENV}={choice!r} is not one of {list(RENDERERS)}")
     return choice
@@ -102,20 +108,12 @@ def render_panels(panels: list[Panel]) -> Rendered:
     """
     if len({(p.camera.width, p.camera.height) for p in panels}) != 1:
         raise ValueError("all panels of one render must have the same size")
-    choice = requested_renderer()
-    if choice == "software" or (choice == "auto" and not _open3d_usable()):
-        return render_software(panels)
-    try:
-        return render_open3d(panels)
-    except RendererUnavailable as error:
-        if choice == "open3d":
-            raise
-        log.warning("open3d cannot render here, using the software renderer: %s", error)
-        return render_software(panels)
-
-
-def _open3d_usable() -> bool:
-    return _open3d_failure is None and importlib.util.find_spec("open3d") is not None
+    if requested_renderer() == "open3d":
+        try:
+            return render_open3d(panels)
+        except RendererUnavailable as error:
+            log.warning("open3d cannot render here, using the software renderer: %s", error)
+    return render_software(panels)
 
 
 def render_software(panels: list[Panel]) -> Rendered:
@@ -133,6 +131,8 @@ def render_open3d(panels: list[Panel]) -> Rendered:
         the worker failed, died or timed out; also for every later call in this process.
     """
     global _open3d_failure
+    if _open3d_failure is None and importlib.util.find_spec("open3d") is None:
+        _open3d_failure = "open3d is not installed (pip install open3d-cpu)"
     if _open3d_failure is not None:
         raise RendererUnavailable(_open3d_failure)
     with tempfile.TemporaryDirectory(prefix="animsynth-render-") as folder:

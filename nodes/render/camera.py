@@ -1,8 +1,9 @@
 """A pinhole camera framed automatically on what it has to show.
 
-The camera looks at the centre of the points' bounding box from a direction
-given by azimuth and elevation around the world's up axis, and stands just
-far enough away that every corner of the box falls inside the picture. Both
+The camera looks at the points from a direction given by azimuth and
+elevation around the world's up axis, centred on them and just far enough
+away that every point (every frame's, for an animation) falls inside the
+picture, so the whole bounding box of the motion is in view. Both
 renderers use the same camera (open3d through ``set_projection`` and
 ``look_at``, the software rasterizer through :func:`project`), so they
 produce the same framing. Everything scales with the points: a mesh in
@@ -19,7 +20,7 @@ from animsynth.nodes.errors import InvalidInput
 
 UP_AXES = ("y", "z")
 FIELD_OF_VIEW = 30.0  # vertical, degrees: mild perspective, shapes stay recognisable
-MARGIN = 0.06  # fraction of the half-height kept free around the bounding box
+MARGIN = 0.06  # fraction of the half-height kept free around the points
 
 
 @dataclass(frozen=True)
@@ -104,13 +105,14 @@ def frame_points(
     up_axis: str = "y",
     fov: float = FIELD_OF_VIEW,
 ) -> Camera:
-    """A camera that shows the whole bounding box of ``points``.
+    """A camera that shows every point, as large as the picture allows.
 
-    The camera looks at the box's centre; its distance is the smallest at
-    which all eight corners project inside the picture, less a margin: for a
-    corner at (x, y, s) in the camera's right, up, back axes relative to the
-    centre, the distance D must satisfy D >= s + |x| / tan(horizontal half
-    angle) and D >= s + |y| / tan(vertical half angle).
+    For a point at (x, y, s) in the camera's right, up and back axes relative
+    to the looked-at centre, the camera's distance D must satisfy
+    D >= s + |x| / tan(horizontal half angle) and D >= s + |y| / tan(vertical
+    half angle); the smallest such D, less a margin, is taken. The centre
+    starts at the bounding box's centre and is moved sideways a few times so
+    that the points' picture is centred too.
 
     Parameters
     ----------
@@ -128,18 +130,23 @@ def frame_points(
     if len(points) == 0 or not np.isfinite(points).all():
         raise InvalidInput("nothing to frame: the points are empty or not finite")
     low, high = points.min(axis=0), points.max(axis=0)
-    center = (low + high) / 2
     if not np.any(high > low):
         raise InvalidInput("nothing to frame: all points coincide")
-    up = np.eye(3)[UP_AXES.index(up_axis) + 1]
     eye_direction = view_direction(azimuth, elevation, up_axis)
-    axes = camera_basis(eye_direction, np.zeros(3), up)
-    corners = np.array(np.meshgrid(*zip(low, high), indexing="ij")).reshape(3, -1).T - center
-    x, y, s = (corners @ axes.T).T
+    axes = camera_basis(eye_direction, np.zeros(3), np.eye(3)[UP_AXES.index(up_axis) + 1])
     tan_v = np.tan(np.radians(fov) / 2) * (1 - MARGIN)
-    tan_h = tan_v * width / height
-    distance = float(np.max(np.maximum(s + np.abs(x) / tan_h, s + np.abs(y) / tan_v)))
-    depths = distance - s
+    tangents = np.array([tan_v * width / height, tan_v])
+    center = (low + high) / 2
+    for _ in range(3):
+        local = (points - center) @ axes.T
+        distance = _fitting_distance(local, tangents)
+        # Angular extent of the points, as tangents of the view; move its middle to the axis.
+        slopes = local[:, :2] / (distance - local[:, 2:])
+        middle = (slopes.max(axis=0) + slopes.min(axis=0)) / 2
+        center = center + distance * (middle @ axes[:2])
+    local = (points - center) @ axes.T
+    distance = _fitting_distance(local, tangents)
+    depths = distance - local[:, 2]
     return Camera(
         eye=center + distance * eye_direction,
         center=center,
@@ -150,6 +157,17 @@ def frame_points(
         width=int(width),
         height=int(height),
     )
+
+
+def _fitting_distance(local: np.ndarray, tangents: np.ndarray) -> float:
+    """Smallest camera distance at which points (right, up, back) fit in the view.
+
+    Parameters
+    ----------
+    local : (p, 3) float array, points in camera axes relative to the looked-at centre
+    tangents : (2,) float array, tangents of the horizontal and vertical half angles
+    """
+    return float(np.max(local[:, 2:] + np.abs(local[:, :2]) / tangents))
 
 
 def project(camera: Camera, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -4,7 +4,7 @@ No Python loop runs over faces or pixels. Every face is expanded into the
 pixels of its screen bounding box (``np.repeat`` over the box sizes), each
 candidate pixel gets barycentric coordinates from the face's edge
 functions, those outside the triangle are dropped, and the nearest
-candidate of every pixel wins (one ``np.lexsort`` by pixel, then depth).
+candidate of every pixel wins (``np.minimum.at`` into the depth buffer).
 Faces are processed in chunks of bounded total box area, so memory stays
 bounded however large the picture or the faces are. Colours and depth are
 interpolated perspective-correctly. Edges are antialiased by rendering at
@@ -17,8 +17,8 @@ import numpy as np
 
 from animsynth.nodes.render.camera import Camera, project
 
-SUPERSAMPLE = 3
-CANDIDATES_PER_CHUNK = 2_000_000  # ~150 MB of temporaries at most
+SUPERSAMPLE = 2
+CANDIDATES_PER_CHUNK = 1_000_000  # ~150 MB of temporaries at most
 BACKGROUND = np.array([255, 255, 255], dtype=np.uint8)
 
 
@@ -112,29 +112,53 @@ def _draw(
     """
     corners = screen[face_ids]
     x0, y0, w, h = _pixel_boxes(corners, width, height)
+    planes = _screen_planes(corners, corner_depth[face_ids])
     counts = w * h
     owner = np.repeat(np.arange(len(face_ids)), counts)
     local = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-    px = x0[owner] + local % w[owner]
-    py = y0[owner] + local // w[owner]
-    a, b, c = corners[owner, 0], corners[owner, 1], corners[owner, 2]
-    sx, sy = px + 0.5, py + 0.5
-    area = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        l1 = ((sx - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (sy - a[:, 1])) / area
-        l2 = ((b[:, 0] - a[:, 0]) * (sy - a[:, 1]) - (sx - a[:, 0]) * (b[:, 1] - a[:, 1])) / area
-    weights = np.stack([1 - l1 - l2, l1, l2], axis=1)
+    dx, dy = local % w[owner], local // w[owner]
+    px, py = x0[owner] + dx, y0[owner] + dy
+    # Every quantity below is a plane over the screen: value = A x + B y + C at pixel centres.
+    coefficients = planes[owner]  # (c', 3 quantities, 3 coefficients)
+    values = (coefficients[:, :, 0] * (px + 0.5)[:, None] + coefficients[:, :, 1] * (py + 0.5)[:, None]
+              + coefficients[:, :, 2])
+    l1, l2, inverse_depth = values.T
     # A small tolerance closes cracks along edges shared by two faces.
-    inside = np.all(weights >= -1e-9, axis=1) & (area != 0)
-    owner, weights, pixel = owner[inside], weights[inside], (py * width + px)[inside]
-    # Perspective-correct interpolation: barycentrics are linear in screen space for 1/depth.
-    inverse = weights / corner_depth[face_ids[owner]]
-    depth = 1.0 / inverse.sum(axis=1)
-    order = np.lexsort((depth, pixel))
-    first = np.ones(len(order), dtype=bool)
-    first[1:] = pixel[order[1:]] != pixel[order[:-1]]
-    win = order[first]
-    win = win[depth[win] < nearest[pixel[win]]]
-    rgb = corner_colors[face_ids[owner[win]]].astype(np.float64)  # (w, 3, 3)
-    nearest[pixel[win]] = depth[win]
-    color[pixel[win]] = np.einsum("wc,wcj->wj", inverse[win], rgb) * depth[win, None]
+    inside = (l1 >= -1e-9) & (l2 >= -1e-9) & (l1 + l2 <= 1 + 1e-9)
+    owner, l1, l2 = owner[inside], l1[inside], l2[inside]
+    depth, pixel = 1.0 / inverse_depth[inside], (py * width + px)[inside]
+    np.minimum.at(nearest, pixel, depth)
+    win = depth <= nearest[pixel]
+    face = face_ids[owner[win]]
+    # Perspective-correct colour: barycentrics over depth, renormalised, are linear in 1/depth.
+    weights = np.stack([1 - l1[win] - l2[win], l1[win], l2[win]], axis=1) / corner_depth[face]
+    weights *= depth[win, None]
+    color[pixel[win]] = np.einsum("wc,wcj->wj", weights, corner_colors[face].astype(np.float32))
+
+
+def _screen_planes(corners: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """Plane coefficients over the screen of two barycentrics and of 1 / depth.
+
+    Parameters
+    ----------
+    corners : (c, 3, 2) float array, pixel coordinates of face corners a, b, c
+    depth : (c, 3) float array, their depths
+
+    Returns
+    -------
+    (c, 3, 3) float64 array: for barycentric l1 (weight of b), l2 (weight of c) and
+    1 / depth, the coefficients (A, B, C) of A x + B y + C; zero-area faces get
+    NaN, so that no pixel is inside them.
+    """
+    a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
+    ab, ac = b - a, c - a
+    area = ab[:, 0] * ac[:, 1] - ac[:, 0] * ab[:, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        l1 = np.stack([ac[:, 1], -ac[:, 0]], axis=1) / area[:, None]
+        l2 = np.stack([-ab[:, 1], ab[:, 0]], axis=1) / area[:, None]
+    inverse = 1.0 / depth
+    slopes = np.stack([l1, l2, l1 * (inverse[:, 1:2] - inverse[:, 0:1])
+                       + l2 * (inverse[:, 2:3] - inverse[:, 0:1])], axis=1)  # (c, 3, 2)
+    offsets = -np.einsum("cqk,ck->cq", slopes, a)
+    offsets[:, 2] += inverse[:, 0]
+    return np.concatenate([slopes, offsets[:, :, None]], axis=2)
