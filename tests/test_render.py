@@ -11,23 +11,31 @@ from __future__ import annotations
 import importlib.util
 import logging
 
+import animsynth.nodes  # noqa: F401  (registers the loaders and the geometry nodes)
 import numpy as np
 import pytest
-from PIL import Image
-
-import animsynth.nodes  # noqa: F401  (registers the loaders and the geometry nodes)
-from animsynth.graph import In, Node, Out, Graph, register, types
+from animsynth.graph import Graph, In, Node, Out, register, types
 from animsynth.nodes.formats import write_animation, write_mesh
 from animsynth.nodes.mesh import Animation, Mesh, face_centroids
 from animsynth.nodes.render import (
-    RENDERER_ENV, View, animation_pictures, backend, field_picture, filmstrip_picture,
-    frame_points, pair_picture, partition_picture, write_movie, write_png,
+    RENDERER_ENV,
+    View,
+    animation_pictures,
+    backend,
+    field_picture,
+    filmstrip_picture,
+    frame_points,
+    pair_picture,
+    partition_picture,
+    write_movie,
+    write_png,
 )
 from animsynth.nodes.render.camera import project
 from animsynth.nodes.render.nodes import partition_labels
 from animsynth.nodes.render.pictures import GAP, GAP_COLOR
 from animsynth.nodes.render.shading import hsv_to_rgb
 from animsynth.runtime import Session
+from PIL import Image
 
 HAS_OPEN3D = importlib.util.find_spec("open3d") is not None
 FRONT = View(160, 120, azimuth=0.0, elevation=0.0)  # +X is to the right of the picture
@@ -168,7 +176,7 @@ def test_stuck_worker_is_stopped_and_replaced_by_software(monkeypatch, tmp_path)
     monkeypatch.setattr(backend, "_open3d_failure", None)
     monkeypatch.setattr(backend.importlib.util, "find_spec", lambda name: object())
     sleeper = tmp_path / "sleeper"
-    sleeper.write_text("#!/bin/sh\nsleep 30\n")
+    sleeper.write_text("#!/bin/sh\nexec sleep 30\n")
     sleeper.chmod(0o755)
     monkeypatch.setattr(backend.sys, "executable", str(sleeper))
     monkeypatch.setattr(backend, "WORKER_TIMEOUT", 0.5)

@@ -25,8 +25,15 @@ from animsynth.nodes.render import nodes  # noqa: F401  (registers the node type
 from animsynth.nodes.render.backend import RENDERER_ENV, Panel, Rendered, render_panels
 from animsynth.nodes.render.camera import Camera, frame_points, view_direction
 from animsynth.nodes.render.pictures import (
-    View, animation_pictures, field_picture, filmstrip_picture, pair_picture,
-    partition_picture, write_gif, write_movie, write_png,
+    View,
+    animation_pictures,
+    field_picture,
+    filmstrip_picture,
+    pair_picture,
+    partition_picture,
+    write_gif,
+    write_movie,
+    write_png,
 )
 
 __all__ = [

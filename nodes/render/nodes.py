@@ -11,13 +11,18 @@ from __future__ import annotations
 import logging
 
 import numpy as np
-
 from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.render.camera import UP_AXES
 from animsynth.nodes.render.pictures import (
-    View, animation_pictures, field_picture, filmstrip_picture, pair_picture,
-    partition_picture, write_movie, write_png,
+    View,
+    animation_pictures,
+    field_picture,
+    filmstrip_picture,
+    pair_picture,
+    partition_picture,
+    write_movie,
+    write_png,
 )
 
 log = logging.getLogger("animsynth.render")
