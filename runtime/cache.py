@@ -90,7 +90,7 @@ class MemoryCache:
     recomputes it.
     """
 
-    def __init__(self, max_bytes: int = 3 << 28, max_hashes: int = 100_000) -> None:
+    def __init__(self, max_bytes: int = 1 << 30, max_hashes: int = 100_000) -> None:
         self.max_bytes = max_bytes
         self.max_hashes = max_hashes
         self._entries: OrderedDict[str, tuple[Entry, int]] = OrderedDict()

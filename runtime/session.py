@@ -88,7 +88,7 @@ class Session:
     """
 
     def __init__(self, graph: Graph, cache_dir: str | Path | None | bool = None,
-                 memory_bytes: int = 3 << 28, disk_bytes: int = 10 << 30,
+                 memory_bytes: int = 1 << 30, disk_bytes: int = 10 << 30,
                  callbacks: Iterable[Callback] = (), name: str | None = None) -> None:
         self.graph = graph
         self.memory = MemoryCache(memory_bytes)
