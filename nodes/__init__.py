@@ -19,6 +19,7 @@ from animsynth.nodes import (  # noqa: E402,F401
     io,
     partition,
     pose,
+    render,
     scribble,
     transfer,
     transform,
