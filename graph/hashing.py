@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 import xxhash
+
 from animsynth.graph.errors import UnhashableValueError
 
 

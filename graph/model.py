@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import networkx as nx
+
 from animsynth.graph import registry
 from animsynth.graph.errors import GraphError, Problem
 

@@ -17,6 +17,7 @@ from typing import Any
 
 import jsonschema
 import networkx as nx
+
 from animsynth.graph import registry
 from animsynth.graph.errors import Problem
 from animsynth.graph.model import ID_PATTERN, Graph, NodeSpec, OutputRef

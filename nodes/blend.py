@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.errors import InvalidInput
@@ -47,7 +48,6 @@ from animsynth.nodes.mesh import (
     face_adjacency,
     face_centroids,
 )
-from scipy.sparse.csgraph import connected_components, dijkstra
 
 KAPPA = 1e4
 

@@ -30,13 +30,13 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.spatial import cKDTree
 
 from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.gradients import PolarGradients
 from animsynth.nodes.mesh import bounding_box_diagonal, check_mesh, face_centroids, face_normals
 from animsynth.nodes.rotations import polar_rotations
-from scipy.spatial import cKDTree
 
 RADIUS = 0.02
 MAX_NEIGHBOURS = 64

@@ -34,6 +34,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from animsynth.nodes.mesh import edge_face_incidence, face_areas, half_edges
 from animsynth.nodes.transfer import vertex_components
 

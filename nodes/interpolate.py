@@ -26,6 +26,7 @@ from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.gradients import PolarGradients
 from animsynth.nodes.rotations import matrices_from_quaternions, slerp
 
+
 def _interpolated(start_rotations: np.ndarray, start_stretches: np.ndarray,
                   end_rotations: np.ndarray, end_stretches: np.ndarray,
                   t: np.ndarray) -> np.ndarray:

@@ -8,6 +8,7 @@ Savers write atomically where the graph says and return the path written.
 from __future__ import annotations
 
 import numpy as np
+
 from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats import (

@@ -18,12 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
 
 from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.correspondence import map_face_field
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import face_adjacency
-from scipy.sparse.csgraph import connected_components
 
 GAMMA = 0.1
 

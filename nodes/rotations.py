@@ -29,6 +29,7 @@ determinant, so every step is a handful of elementwise operations. Inverted,
 from __future__ import annotations
 
 import numpy as np
+
 from animsynth.nodes.errors import InvalidInput
 
 # Below this, det D / |D|_F^3 is too close to singular (or negative) for the

@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.implicit import RoundCones, round_cone_distances
 from animsynth.nodes.rotations import axis_angle_quaternions, matrices_from_quaternions

@@ -35,14 +35,14 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from cholespy import CholeskySolverD, MatrixType
+from scipy.sparse.csgraph import connected_components
 
 from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.gradients import degenerate_faces
 from animsynth.nodes.mesh import Animation, Mesh, check_mesh, face_areas
 from animsynth.nodes.pose import posed_gradients
-from cholespy import CholeskySolverD, MatrixType
-from scipy.sparse.csgraph import connected_components
 
 # Distances to a component's centroid that agree to this many digits, relative
 # to the component's size, count as ties when choosing default anchors.

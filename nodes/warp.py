@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.errors import InvalidInput
@@ -42,8 +44,6 @@ from animsynth.nodes.mesh import (
     check_mesh,
     vertex_normals,
 )
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 MARKER_WEIGHT = 1e4
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from animsynth.nodes.mesh import Animation, Mesh, edge_face_incidence
 
 
@@ -237,7 +238,8 @@ def face_like(subdivisions: int = 4, n_frames: int = 5) -> FaceLike:
     sphere = icosphere(subdivisions)
     v = sphere.vertices * np.array([0.9, 0.8, 1.1])
     nose_direction = np.array([1.0, 0.0, 0.0])
-    v = v + 0.25 * np.exp(-20 * np.sum((sphere.vertices - nose_direction) ** 2, axis=1))[:, None] * nose_direction
+    bump = np.exp(-20 * np.sum((sphere.vertices - nose_direction) ** 2, axis=1))
+    v = v + 0.25 * bump[:, None] * nose_direction
     mesh = Mesh(v, sphere.faces)
 
     def surface_point(direction: np.ndarray) -> np.ndarray:

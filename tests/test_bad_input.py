@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from pipelines import plain_transfer
+from synthetic import bending_tube
 
 from animsynth.graph import Graph
 from animsynth.nodes.formats import write_mesh
 from animsynth.nodes.mesh import Animation, Mesh, bounding_box_diagonal
 from animsynth.runtime import Session
-from pipelines import plain_transfer
-from synthetic import bending_tube
 
 
 @pytest.fixture(scope="module")

@@ -1,11 +1,12 @@
 import numpy as np
 import pytest
+from synthetic import face_like
+from test_partition import tube_partition
+
 from animsynth.nodes.blend import PartitionBlend, geodesic_weights, scribble_distance
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import bounding_box_diagonal, face_centroids
 from animsynth.nodes.scribble import scribble_mask, selected_faces
-from synthetic import face_like
-from test_partition import tube_partition
 
 
 def _left_selected():

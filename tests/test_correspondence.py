@@ -1,9 +1,10 @@
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from synthetic import bending_tube, capped_tube
+
 from animsynth.nodes.correspondence import compatible_faces, map_face_field, map_gradients
 from animsynth.nodes.errors import InvalidInput
-from synthetic import bending_tube, capped_tube
 
 
 def _sheet(z, flip, n=10):

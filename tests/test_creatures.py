@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from functools import cache
 
-import animsynth.nodes.creatures  # noqa: F401  (registers the creature nodes)
 import numpy as np
 import pytest
+
+import animsynth.nodes.creatures  # noqa: F401  (registers the creature nodes)
 from animsynth.graph import Graph
 from animsynth.graph.hashing import content_hash
 from animsynth.nodes.creatures import (

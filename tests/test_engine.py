@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 import toynodes
+
 from animsynth.graph import Graph, GraphError, load_graph, save_graph
 from animsynth.graph.errors import UnhashableValueError
 from animsynth.graph.hashing import content_hash

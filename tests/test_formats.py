@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats import (
     dispatch,

@@ -6,6 +6,7 @@ import struct
 
 import numpy as np
 import pytest
+
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats import read_animation, write_animation
 from animsynth.nodes.formats.gltf import write_glb

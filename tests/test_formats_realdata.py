@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from animsynth.nodes.formats import read_animation, read_markers, read_mesh, write_animation
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"

@@ -10,10 +10,10 @@ import json
 
 import numpy as np
 import pytest
+import toynodes  # noqa: F401  (node types the graphs use)
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import toynodes  # noqa: F401  (node types the graphs use)
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats import (
     read_animation,

@@ -4,6 +4,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from synthetic import icosphere
+
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.gradients import PolarGradients, deformation_gradients, face_frames
 from animsynth.nodes.rotations import (
@@ -14,7 +16,6 @@ from animsynth.nodes.rotations import (
     quaternions_from_matrices,
     slerp,
 )
-from synthetic import icosphere
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 

@@ -19,9 +19,10 @@ from dataclasses import dataclass
 from functools import cache, lru_cache
 from pathlib import Path
 
-import animsynth.nodes  # noqa: F401
 import numpy as np
 import pytest
+
+import animsynth.nodes  # noqa: F401
 from animsynth.graph import load_graph
 from animsynth.nodes.formats.obj import read_obj
 from animsynth.nodes.mesh import bounding_box_diagonal, face_normals

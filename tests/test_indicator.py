@@ -1,5 +1,7 @@
 import numpy as np
 import pytest
+from synthetic import bending_tube
+
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.gradients import deformation_gradients
 from animsynth.nodes.indicator import (
@@ -9,7 +11,6 @@ from animsynth.nodes.indicator import (
     flexibility,
     normalized_flexibility,
 )
-from synthetic import bending_tube
 
 
 def _tube_flexibility(scale=1.0):

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.gradients import PolarGradients
 from animsynth.nodes.interpolate import blend_gradients, compound_gradients

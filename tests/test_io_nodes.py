@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-import animsynth.nodes  # noqa: F401
 import numpy as np
 import pytest
+
+import animsynth.nodes  # noqa: F401
 from animsynth.graph import Graph, GraphError
 from animsynth.nodes.formats import read_animation, write_animation, write_mesh
 from animsynth.nodes.mesh import Animation, Mesh

@@ -1,9 +1,10 @@
 import numpy as np
 import scipy.sparse as sp
+from synthetic import bending_tube
+
 from animsynth.nodes.gradients import deformation_gradients
 from animsynth.nodes.indicator import flexibility
 from animsynth.nodes.partition import stiff_parts, target_flexibility
-from synthetic import bending_tube
 
 
 def tube_partition():

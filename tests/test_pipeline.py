@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from pipelines import plain_transfer
+from synthetic import bending_tube, face_like, smoothstep
 
 import animsynth.nodes  # noqa: F401
 from animsynth.graph import Graph, registry
@@ -15,8 +17,6 @@ from animsynth.nodes.formats import write_animation
 from animsynth.nodes.mesh import Animation, Mesh, bounding_box_diagonal
 from animsynth.nodes.rotations import polar_decomposition
 from animsynth.runtime import Session
-from pipelines import plain_transfer
-from synthetic import bending_tube, face_like, smoothstep
 
 
 def transfer_graph(tmp_path, animation: Animation, pairs) -> Graph:
@@ -171,24 +171,24 @@ def test_layers_follow_their_own_source_at_their_own_time(tmp_path, tube):
     only_left = tube.left
     for t in range(10):
         # The right half plays its source from frame 0 and holds the last frame.
-        np.testing.assert_allclose(gradients.matrices[t, only_right], right[min(t, k - 1), only_right],
-                                   atol=1e-12)
-        # The left half rests until frame 3, then plays at half speed.
+        np.testing.assert_allclose(gradients.matrices[t, only_right],
+                                   right[min(t, k - 1), only_right], atol=1e-12)
+        # The left half rests until frame 3, then plays at half speed: halfway
+        # between two of its frames, it has turned by the mean of their angles.
         u = (t - 3) * 0.5
+        shown = gradients.matrices[t, only_left]
         if u < 0:
-            expected = np.broadcast_to(np.eye(3), gradients.matrices[t, only_left].shape)
+            np.testing.assert_allclose(shown, np.broadcast_to(np.eye(3), shown.shape), atol=1e-12)
         elif u == int(u):
-            expected = left[int(u), only_left]
+            np.testing.assert_allclose(shown, left[int(u), only_left], atol=1e-12)
         else:
-            lo, hi = left[int(u), only_left], left[int(u) + 1, only_left]
-            (q0, s0), (q1, s1) = polar_decomposition(lo), polar_decomposition(hi)
-            expected = None
-            angle_lo = np.arccos(np.clip(q0[:, 0], -1, 1))
-            angle_hi = np.arccos(np.clip(q1[:, 0], -1, 1))
-            angle = np.arccos(np.clip(polar_decomposition(gradients.matrices[t, only_left])[0][:, 0], -1, 1))
-            np.testing.assert_allclose(angle, (angle_lo + angle_hi) / 2, atol=1e-9)
-        if expected is not None:
-            np.testing.assert_allclose(gradients.matrices[t, only_left], expected, atol=1e-12)
+            before, after = (rotation_angles(left[i, only_left]) for i in (int(u), int(u) + 1))
+            np.testing.assert_allclose(rotation_angles(shown), (before + after) / 2, atol=1e-9)
+
+
+def rotation_angles(matrices: np.ndarray) -> np.ndarray:
+    """Angle of the polar rotation of each (3, 3) matrix."""
+    return 2 * np.arccos(np.clip(polar_decomposition(matrices)[0][..., 0], -1.0, 1.0))
 
 
 def test_looping_layer_wraps_round(tmp_path, tube):

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 import toynodes  # noqa: F401
+
 from animsynth.graph import Graph
 from animsynth.runtime import Session, codec
 

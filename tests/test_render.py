@@ -11,9 +11,11 @@ from __future__ import annotations
 import importlib.util
 import logging
 
-import animsynth.nodes  # noqa: F401  (registers the loaders and the geometry nodes)
 import numpy as np
 import pytest
+from PIL import Image
+
+import animsynth.nodes  # noqa: F401  (registers the loaders and the geometry nodes)
 from animsynth.graph import Graph, In, Node, Out, register, types
 from animsynth.nodes.formats import write_animation, write_mesh
 from animsynth.nodes.mesh import Animation, Mesh, face_centroids
@@ -35,7 +37,6 @@ from animsynth.nodes.render.nodes import partition_labels
 from animsynth.nodes.render.pictures import GAP, GAP_COLOR
 from animsynth.nodes.render.shading import hsv_to_rgb
 from animsynth.runtime import Session
-from PIL import Image
 
 HAS_OPEN3D = importlib.util.find_spec("open3d") is not None
 FRONT = View(160, 120, azimuth=0.0, elevation=0.0)  # +X is to the right of the picture

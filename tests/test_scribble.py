@@ -1,10 +1,11 @@
 import numpy as np
 import pytest
+from synthetic import capped_tube
+from test_partition import tube_partition
+
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import face_centroids
 from animsynth.nodes.scribble import scribble_mask, selected_faces
-from synthetic import capped_tube
-from test_partition import tube_partition
 
 
 def _fraction_of_part(parts, part, fraction):

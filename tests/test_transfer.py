@@ -4,6 +4,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from synthetic import bending_tube, icosphere
+
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.gradients import deformation_gradients
 from animsynth.nodes.mesh import bounding_box_diagonal
@@ -13,7 +15,6 @@ from animsynth.nodes.transfer import (
     gradient_operator,
     vertex_components,
 )
-from synthetic import bending_tube, icosphere
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 

@@ -1,10 +1,11 @@
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
+from synthetic import bending_tube, face_like
+
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import bounding_box_diagonal
 from animsynth.nodes.warp import least_squares_mesh, mean_value_laplacian, warp_meshes
-from scipy.spatial import cKDTree
-from synthetic import bending_tube, face_like
 
 
 def test_mean_value_weights_of_equilateral_triangle():
@@ -21,7 +22,8 @@ def test_mean_value_laplacian_reproduces_planes_at_interior_vertices():
     angles = np.sort(np.array([0.1, 1.0, 1.9, 2.5, 3.6, 4.4, 5.5]))
     radii = np.array([1.0, 0.7, 1.3, 0.9, 1.1, 0.6, 1.2])
     ring = np.stack([radii * np.cos(angles), radii * np.sin(angles), np.zeros(7)], 1)
-    vertices = np.concatenate([[[0.1, -0.05, 0.0]], ring]) @ np.array([[1, 0, 0], [0, 0.8, 0.6], [0, -0.6, 0.8]])
+    tilt = np.array([[1, 0, 0], [0, 0.8, 0.6], [0, -0.6, 0.8]])
+    vertices = np.concatenate([[[0.1, -0.05, 0.0]], ring]) @ tilt
     faces = np.stack([np.zeros(7, int), 1 + np.arange(7), 1 + (np.arange(1, 8) % 7)], 1)
     laplacian = mean_value_laplacian(vertices, faces)
     np.testing.assert_allclose((laplacian @ vertices)[0], 0, atol=1e-12)
@@ -61,7 +63,8 @@ def test_warp_of_scaled_inputs_is_scaled_warp():
     target = face_like(subdivisions=3).mesh
     markers = np.array([[0, 0], [500, 100], [985, 400], [200, 600], [700, 300], [984, 641]])
     for refine in (False, True):
-        plain = warp_meshes(source.vertices, source.faces, target.vertices, target.faces, markers, refine=refine)
+        plain = warp_meshes(source.vertices, source.faces, target.vertices, target.faces, markers,
+                            refine=refine)
         scaled = warp_meshes(
             1000 * source.vertices, source.faces, 1000 * target.vertices, target.faces, markers, refine=refine
         )

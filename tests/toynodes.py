@@ -12,6 +12,7 @@ import time
 from collections import Counter
 
 import numpy as np
+
 from animsynth.graph import In, InputError, Node, Out, Param, register, types
 
 CALLS: Counter = Counter()  # computes per node id, in this process

@@ -8,6 +8,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import Animation, Mesh, check_mesh
 

@@ -24,6 +24,7 @@ import json
 import struct
 
 import numpy as np
+
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats.atomic import atomic_write
 from animsynth.nodes.formats.common import (

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats.common import PathLike, read_bytes
 from animsynth.nodes.formats.text import tokenize

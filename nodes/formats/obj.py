@@ -12,6 +12,7 @@ supported.
 from __future__ import annotations
 
 import numpy as np
+
 from animsynth.nodes.formats.atomic import atomic_write
 from animsynth.nodes.formats.common import PathLike, check_mesh_to_write, read_bytes
 from animsynth.nodes.formats.polygons import fan_triangulate, ragged_positions

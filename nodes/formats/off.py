@@ -10,6 +10,7 @@ extra per-vertex values are ignored), then ``n_vertices n_faces n_edges``
 from __future__ import annotations
 
 import numpy as np
+
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats.common import PathLike, read_bytes
 from animsynth.nodes.formats.polygons import fan_triangulate, ragged_positions

@@ -28,6 +28,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats.atomic import staging_folder
 from animsynth.nodes.formats.common import PathLike, check_animation_to_write

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.render.camera import Camera
 from animsynth.nodes.render.raster import rasterize

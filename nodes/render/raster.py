@@ -14,6 +14,7 @@ interpolated perspective-correctly. Edges are antialiased by rendering at
 from __future__ import annotations
 
 import numpy as np
+
 from animsynth.nodes.render.camera import Camera, project
 
 SUPERSAMPLE = 2

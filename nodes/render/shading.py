@@ -16,6 +16,7 @@ wound the wrong way are lit too.
 from __future__ import annotations
 
 import numpy as np
+
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import face_normals, vertex_normals
 
