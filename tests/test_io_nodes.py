@@ -61,3 +61,20 @@ def test_missing_input_file_is_a_validation_error(tmp_path):
     g = Graph(tmp_path)
     with pytest.raises(GraphError, match=r"no such file 'eagel.txt' \(did you mean 'eagle.txt'\?\)"):
         g.add("m", "load_markers", path="eagel.txt")
+
+
+def test_transform_scales_rotates_moves_and_keeps_mirrored_faces_outward(tmp_path):
+    from animsynth.nodes.mesh import face_normals
+
+    write_mesh(tmp_path / "t.obj", TETRA)
+    g = Graph(tmp_path)
+    mesh = g.add("mesh", "load_mesh", path="t.obj")
+    g.add("turned", "transform", mesh=mesh, scale=[2, 2, 2], axis=[0, 0, 1], angle=90.0,
+          translate=[1, 0, 0])
+    g.add("mirrored", "transform", mesh=mesh, scale=[-1, 1, 1])
+    result = Session(g, cache_dir=False).run()
+    np.testing.assert_allclose(result["turned"].vertices[1], [1.0, 2.0, 0.0], atol=1e-12)
+    mirrored = result["mirrored"]
+    np.testing.assert_allclose(mirrored.vertices, TETRA.vertices * [-1, 1, 1])
+    outward = face_normals(mirrored.vertices, mirrored.faces) * [-1, 1, 1]  # mirrored back
+    np.testing.assert_allclose(outward, face_normals(TETRA.vertices, TETRA.faces), atol=1e-12)
