@@ -35,7 +35,13 @@ from scipy.spatial import cKDTree
 from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.gradients import PolarGradients
-from animsynth.nodes.mesh import bounding_box_diagonal, check_mesh, face_centroids, face_normals
+from animsynth.nodes.mesh import (
+    bounding_box_diagonal,
+    check_memory,
+    check_mesh,
+    face_centroids,
+    face_normals,
+)
 from animsynth.nodes.rotations import polar_rotations
 
 RADIUS = 0.02
@@ -233,4 +239,6 @@ class MapGradients(Node):
     outputs = {"gradients": Out(types.Gradients, doc="(k, m_target), with polar parts")}
 
     def compute(self, ctx, gradients, correspondence):
+        k, m = gradients.n_frames, correspondence.shape[0]
+        check_memory(k * m * (9 + 4) * 8, f"mapped gradients of {k} frames x {m} faces")
         return map_polar_gradients(correspondence, gradients)

@@ -23,7 +23,7 @@ import numpy as np
 
 from animsynth.graph import In, Node, Out, register, types
 from animsynth.nodes.errors import InvalidInput
-from animsynth.nodes.mesh import face_cross_products
+from animsynth.nodes.mesh import check_memory, face_cross_products
 from animsynth.nodes.rotations import polar_decomposition, polar_rotations, polar_stretches
 
 # Relative to the largest face, a face whose doubled area is below this is
@@ -202,6 +202,9 @@ class Gradients(Node):
     outputs = {"gradients": Out(types.Gradients, doc="(k, m) D and R of D = R S, decomposed once")}
 
     def compute(self, ctx, animation):
+        k, m = animation.n_frames, animation.reference.n_faces
+        # D, R, and the polar decomposition's working copy of D.
+        check_memory(k * m * (9 + 4 + 9) * 8, f"gradients of {k} frames x {m} faces")
         matrices = deformation_gradients(animation.reference.vertices, animation.reference.faces,
                                          animation.frames)
         return PolarGradients.from_matrices(matrices)

@@ -24,6 +24,7 @@ import numpy as np
 from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.gradients import PolarGradients
+from animsynth.nodes.mesh import check_memory
 from animsynth.nodes.rotations import matrices_from_quaternions, slerp
 
 
@@ -282,6 +283,8 @@ class LayerNode(Node):
     }
 
     def compute(self, ctx, base, layer, weights, start, speed, wrap, frames):
+        check_memory(layer.n_frames * layer.n_faces * 9 * 8, f"the {self.mode} of "
+                     f"{layer.n_frames} frames x {layer.n_faces} faces")
         if weights is None:
             weights = np.ones(layer.n_faces)
         return apply_layer(base, layer, weights, self.mode, start, speed, wrap, frames)

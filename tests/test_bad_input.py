@@ -117,3 +117,15 @@ def test_a_target_part_without_markers_is_named(tmp_path, tube):
     failure = result.failures[0]
     assert failure.node_id == "warp" and failure.bad_input
     assert "has no marker" in str(failure)
+
+
+def test_work_too_big_for_memory_is_refused_before_it_starts(tmp_path, tube, monkeypatch):
+    import animsynth.nodes.mesh as mesh_module
+
+    monkeypatch.setattr(mesh_module, "available_memory", lambda: 1 << 20)  # 1 MB left
+    mesh = tube.animation.reference
+    result = plain_transfer(tmp_path, tube.animation, mesh, pairs_of(mesh)).run()
+    failure = {f.node_id: f for f in result.failures}["grads"]
+    assert failure.bad_input
+    assert "gradients of 3 frames x" in str(failure) and "GB is available" in str(failure)
+    assert result.statuses["result"] == "blocked"
