@@ -122,7 +122,7 @@ def test_a_target_part_without_markers_is_named(tmp_path, tube):
 def test_work_too_big_for_memory_is_refused_before_it_starts(tmp_path, tube, monkeypatch):
     import animsynth.nodes.mesh as mesh_module
 
-    monkeypatch.setattr(mesh_module, "available_memory", lambda: 1 << 20)  # 1 MB left
+    monkeypatch.setattr(mesh_module, "available_memory", lambda: 1 << 10)  # 1 kB left
     mesh = tube.animation.reference
     result = plain_transfer(tmp_path, tube.animation, mesh, pairs_of(mesh)).run()
     failure = {f.node_id: f for f in result.failures}["grads"]
