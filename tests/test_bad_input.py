@@ -129,3 +129,40 @@ def test_work_too_big_for_memory_is_refused_before_it_starts(tmp_path, tube, mon
     assert failure.bad_input
     assert "gradients of 3 frames x" in str(failure) and "GB is available" in str(failure)
     assert result.statuses["result"] == "blocked"
+
+
+def test_near_degenerate_target_faces_give_a_finite_result(tmp_path, tube):
+    mesh = tube.animation.reference
+    vertices = mesh.vertices.copy()
+    a, b, c = mesh.faces[10]
+    vertices[c] = vertices[a] + (vertices[b] - vertices[a]) * 0.5 + 1e-9  # a sliver
+    target = Mesh(vertices, mesh.faces)
+    assert_sane(plain_transfer(tmp_path, tube.animation, target, pairs_of(mesh)).run(), target)
+
+
+def test_nearly_coincident_markers_give_a_finite_result(tmp_path, tube):
+    mesh = tube.animation.reference
+    a, b = mesh.faces[0, :2]  # neighbours, sent to the same target vertex
+    pairs = [*pairs_of(mesh), [int(a), int(a)], [int(b), int(a)]]
+    assert_sane(plain_transfer(tmp_path, tube.animation, mesh, pairs).run(), mesh)
+
+
+def test_markers_all_on_one_side_still_give_a_finite_result(tmp_path, tube):
+    mesh = tube.animation.reference
+    left = np.flatnonzero(mesh.vertices[:, 0] < -1.5)[::5]
+    pairs = [[int(i), int(i)] for i in left]
+    assert_sane(plain_transfer(tmp_path, tube.animation, mesh, pairs).run(), mesh)
+
+
+def test_every_component_of_a_target_is_anchored(tmp_path, tube):
+    source = tube.animation.reference
+    twin = Mesh(np.concatenate([source.vertices, source.vertices + [0.0, 3.0, 0.0]]),
+                np.concatenate([source.faces, source.faces + source.n_vertices]))
+    two = Animation(twin, np.concatenate([tube.animation.frames,
+                                          tube.animation.frames + [0.0, 3.0, 0.0]], axis=1))
+    pairs = pairs_of(twin)
+    result = plain_transfer(tmp_path, two, twin, pairs).run()
+    assert_sane(result, twin)
+    anchors = result["solver"].anchors
+    assert len(anchors) == 2
+    assert (anchors < source.n_vertices).sum() == 1  # one in each tube
