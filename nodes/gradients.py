@@ -23,7 +23,7 @@ import numpy as np
 
 from animsynth.graph import In, Node, Out, register, types
 from animsynth.nodes.errors import InvalidInput
-from animsynth.nodes.mesh import check_memory, face_cross_products
+from animsynth.nodes.mesh import check_memory, face_areas
 from animsynth.nodes.rotations import polar_decomposition, polar_rotations, polar_stretches
 
 # Relative to the largest face, a face whose doubled area is below this is
@@ -64,9 +64,8 @@ def degenerate_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     -------
     (m,) bool array
     """
-    doubled_area = np.linalg.norm(face_cross_products(vertices, faces), axis=-1)
-    largest = doubled_area.max(initial=0.0)
-    return doubled_area <= DEGENERATE_AREA_RATIO * largest
+    areas = face_areas(vertices, faces)
+    return areas <= DEGENERATE_AREA_RATIO * areas.max(initial=0.0)
 
 
 def deformation_gradients(
