@@ -29,8 +29,7 @@ Examples
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any as AnyValue
 from typing import ClassVar
 
@@ -237,15 +236,8 @@ class Context:
     node_id: str
     type_id: str
     report: AnyValue = None  # callable(done, total, message) or None
-    extras: dict = field(default_factory=dict)
 
     def progress(self, done: int, total: int, message: str = "") -> None:
         """Tell the user how far a long node has got (e.g. frames solved)."""
         if self.report is not None:
             self.report(done, total, message)
-
-
-def iter_params(node_type: type[Node], kinds: Iterable[str]) -> list[str]:
-    """Names of the parameters of ``node_type`` whose kind is in ``kinds``."""
-    kinds = set(kinds)
-    return [name for name, p in node_type.params.items() if p.kind in kinds]

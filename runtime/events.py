@@ -11,7 +11,7 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import TextIO
 
 STATUSES = ("computed", "cached", "failed", "blocked")
@@ -97,8 +97,3 @@ class ProgressPrinter:
                 line += f"  {event.error}"
             self.stream.write(line + "\n")
             self.stream.flush()
-
-
-def as_dict(event: Event) -> dict:
-    """An event as a plain dict with its kind, for logs and tests."""
-    return {"event": type(event).__name__, **asdict(event)}
