@@ -98,6 +98,13 @@ def build_parser() -> argparse.ArgumentParser:
                        "scribble changes and pose edits are repeated twice as often")
     bench.add_argument("--data", metavar="DIR", help="the shared data folder "
                        "(default: ../shared/data beside the checkout)")
+    studio = graph_command("studio", "a local web app to scribble layers with a brush and "
+                           "watch the result replay; edits recompute only what is downstream")
+    cache_options(studio)
+    studio.add_argument("--host", default="127.0.0.1",
+                        help="address to listen on (default: %(default)s, this machine only)")
+    studio.add_argument("--port", type=int, default=8080,
+                        help="port (default %(default)s; the next free one when taken)")
     nodes = commands.add_parser("nodes", help="the node catalog")
     nodes.add_argument("type", nargs="?", help="one node type, in full")
     return parser
@@ -226,6 +233,23 @@ def command_bench(args) -> int:
     return run_bench(args.sizes, data, args.repeats, args.json)
 
 
+def command_studio(args) -> int:
+    try:
+        import viser  # noqa: F401  (imported by the studio; checked first to say how to install it)
+    except ImportError:
+        raise UsageError("the studio needs viser: pip install viser") from None
+    from animsynth.runtime.studio import serve
+
+    session = open_session(args)
+    app = serve(session, args.host, args.port, Path(args.graph).name)
+    print(f"animsynth studio: http://{args.host}:{app.port}/ (Ctrl-C to stop)", file=sys.stderr)
+    try:
+        app.stopped.wait()
+    finally:
+        app.stop()
+    return EXIT_OK
+
+
 def command_nodes(args) -> int:
     if args.type is None:
         for type_id in registry.type_ids():
@@ -257,7 +281,8 @@ def describe_node_type(node_type) -> str:
 
 
 COMMANDS = {"run": command_run, "plan": command_plan, "validate": command_validate,
-            "nodes": command_nodes, "demo": command_demo, "bench": command_bench}
+            "nodes": command_nodes, "demo": command_demo, "bench": command_bench,
+            "studio": command_studio}
 
 if __name__ == "__main__":
     sys.exit(main())
