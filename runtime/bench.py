@@ -29,12 +29,16 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from animsynth.graph.model import Graph, OutputRef
 from animsynth.runtime.events import RunRecorder
 from animsynth.runtime.session import Session
 
-FRAMES = 48
-SIZES = {"dino": 20000, "monster": 40000, "elephant": 84638}
+# Triangles and frames of each size; "million" is not in the paper: it shows
+# what fits in memory (run it alone, with --repeats 1: a cold run takes minutes).
+SIZES = {"dino": (20000, 48), "monster": (40000, 48), "elephant": (84638, 48),
+         "million": (1_000_000, 10)}
 # Wang & Lee, Table 1 (C++ on a Pentium 4 3.4 GHz): triangles, blending,
 # factorization and solve per frame, in seconds.
 PAPER = {"dino": (20000, 1.063, 1.688, 0.078), "monster": (39998, 2.312, 5.687, 0.156),
@@ -64,9 +68,9 @@ def scenario(size: str, data: Path) -> tuple[Graph, str, list]:
         source_mesh, target_mesh, origin = source["mesh"], target, "data"
         legs = [[x * 1.15, y * 0.9, z * 1.05, r] for x, y, z, r in ELEPHANT_LEGS]
     else:
-        triangles = SIZES[size]
+        triangles, frames = SIZES[size]
         source = g.add("source", "creature", kind="quadruped", motion="gallop",
-                       triangles=triangles, frames=FRAMES)
+                       triangles=triangles, frames=frames)
         target = g.add("target", "creature", kind="monster", motion="rest", triangles=triangles)
         markers = g.add("markers", "creature_markers", source=source["landmarks"],
                         target=target["landmarks"])
@@ -134,7 +138,7 @@ def measure(size: str, data: Path, repeats: int) -> dict:
         session.set("pose", "angle", 10.0 + 5.0 * (i + 1))
         poses.append(timed_run(session, ["posed_frame"])[0])
     result = session.run(targets=["transfer"])
-    mesh = result["transfer"].reference
+    mesh, frames = result["transfer"].reference, result["transfer"].n_frames
 
     def node(name: str) -> float:
         return statistics.median(n.get(name, 0.0) for n in nodes)
@@ -142,12 +146,12 @@ def measure(size: str, data: Path, repeats: int) -> dict:
     cold = statistics.median(colds)
     change = statistics.median(changes)
     return {
-        "triangles": int(mesh.faces.shape[0]), "frames": FRAMES, "source": origin,
+        "triangles": int(mesh.faces.shape[0]), "frames": frames, "source": origin,
         "warp_s": node("warp"), "correspondence_s": node("correspondence"),
         "blend_weights_s": node("blend_system") + node("blend_weights"),
         "factorization_s": node("transfer_system"),
-        "solve_per_frame_s": node("transfer") / FRAMES,
-        "interpolate_per_frame_s": node("blend") / FRAMES,
+        "solve_per_frame_s": node("transfer") / frames,
+        "interpolate_per_frame_s": node("blend") / frames,
         "cold_run_s": cold, "scribble_change_s": change,
         "pose_edit_s": statistics.median(poses), "cold_over_rescribble": cold / change,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
@@ -175,23 +179,24 @@ def machine() -> dict:
 
 def table(results: dict) -> str:
     """The results beside the paper's Table 1, as text."""
-    lines = [f"{'':9} {'tris':>6} {'src':>5} | {'blending s':>17} | {'factorize s':>17} | "
+    lines = [f"{'':9} {'tris':>7} {'fr':>3} {'src':>5} | {'blending s':>17} | {'factorize s':>17} | "
              f"{'solve ms/frame':>17} | {'warp':>5} {'corr':>5} {'interp':>6} | "
              f"{'cold':>6} {'scribble':>8} {'ratio':>5} {'pose ms':>7} {'peak MB':>7}",
-             f"{'':9} {'':>6} {'':>5} | {'ours':>8} {'paper':>8} | {'ours':>8} {'paper':>8} | "
+             f"{'':9} {'':>7} {'':>3} {'':>5} | {'ours':>8} {'paper':>8} | {'ours':>8} {'paper':>8} | "
              f"{'ours':>8} {'paper':>8} | {'s':>5} {'s':>5} {'ms/fr':>6} | {'s':>6} {'s':>8} "
              f"{'':>5} {'':>7} {'':>7}"]
     for size, r in results.items():
-        _, blending, factorization, solve = PAPER[size]
+        _, blending, factorization, solve = PAPER.get(size, (0, np.nan, np.nan, np.nan))
         lines.append(
-            f"{size:9} {r['triangles']:>6} {r['source'][:5]:>5} | {r['blend_weights_s']:8.3f} "
+            f"{size:9} {r['triangles']:>7} {r['frames']:>3} {r['source'][:5]:>5} | "
+            f"{r['blend_weights_s']:8.3f} "
             f"{blending:8.3f} | {r['factorization_s']:8.3f} {factorization:8.3f} | "
             f"{1000 * r['solve_per_frame_s']:8.1f} {1000 * solve:8.1f} | {r['warp_s']:5.2f} "
             f"{r['correspondence_s']:5.2f} {1000 * r['interpolate_per_frame_s']:6.1f} | "
             f"{r['cold_run_s']:6.2f} {r['scribble_change_s']:8.3f} {r['cold_over_rescribble']:5.1f} "
             f"{1000 * r['pose_edit_s']:7.1f} {r['peak_rss_mb']:7.0f}")
     lines.append("Paper: C++ on a Pentium 4 3.4 GHz (Table 1). Ours: medians; "
-                 f"{FRAMES} frames; one process per size.")
+                 "one process per size.")
     return "\n".join(lines)
 
 

@@ -1,4 +1,4 @@
-"""The ``animsynth`` command: run, plan, validate, nodes, demo, bench.
+"""The ``animsynth`` command: run, plan, validate, nodes, demo, bench, studio.
 
 Exit codes: 0 success; 2 an invalid graph or bad input, one message per
 problem and no traceback; 1 an internal error (a bug), with its traceback.
@@ -92,7 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench = commands.add_parser("bench", help="time the pipeline at the sizes of the paper's "
                                 "Table 1 and print ours beside the paper's")
     bench.add_argument("--sizes", nargs="+", default=["dino", "monster", "elephant"],
-                       choices=["dino", "monster", "elephant"], help="which sizes (default: all)")
+                       choices=["dino", "monster", "elephant", "million"],
+                       help="which sizes (default: the paper's three; 'million' is a "
+                       "1M-triangle, 10-frame memory check that takes minutes)")
     bench.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     bench.add_argument("--repeats", type=int, default=3, help="cold runs per size (default 3); "
                        "scribble changes and pose edits are repeated twice as often")

@@ -10,6 +10,7 @@ Writers store float32 coordinates and int32 faces, as the published files do.
 from __future__ import annotations
 
 import zipfile
+import zlib
 
 import numpy as np
 
@@ -87,12 +88,19 @@ def read_animation_npz(path: PathLike, fps: float | None = None) -> Animation:
     return Animation(Mesh(reference, faces), frames, fps)
 
 
+# What zipfile and numpy raise on damaged archives: corrupt flag bits read as
+# encryption (RuntimeError) or an unknown compression method (NotImplementedError),
+# a broken deflate stream (zlib.error), truncation (EOFError).
+ARCHIVE_ERRORS = (zipfile.BadZipFile, OSError, ValueError, EOFError, RuntimeError,
+                  NotImplementedError, zlib.error)
+
+
 def _open(path: PathLike) -> zipfile.ZipFile:
     try:
         return zipfile.ZipFile(path)
     except FileNotFoundError:
         raise InvalidInput(f"{path}: no such file") from None
-    except (zipfile.BadZipFile, OSError, ValueError) as error:
+    except ARCHIVE_ERRORS as error:
         raise InvalidInput(f"{path}: not a valid .npz archive ({error})") from None
 
 
@@ -137,7 +145,7 @@ def _array(
             return np.lib.format.read_array(member, allow_pickle=False)
     except InvalidInput:
         raise
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as error:
+    except ARCHIVE_ERRORS as error:
         raise InvalidInput(f"{where}: cannot be read ({error})") from None
 
 
