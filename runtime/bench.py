@@ -39,6 +39,9 @@ from animsynth.runtime.session import Session
 # what fits in memory (run it alone, with --repeats 1: a cold run takes minutes).
 SIZES = {"dino": (20000, 48), "monster": (40000, 48), "elephant": (84638, 48),
          "million": (1_000_000, 10)}
+# The memory cache of each size's session: the default, except where the values a
+# scribble change needs (mapped gradients, correspondence) outgrow it.
+MEMORY = {"dino": 1 << 30, "monster": 1 << 30, "elephant": 1 << 30, "million": 6 << 30}
 # Wang & Lee, Table 1 (C++ on a Pentium 4 3.4 GHz): triangles, blending,
 # factorization and solve per frame, in seconds.
 PAPER = {"dino": (20000, 1.063, 1.688, 0.078), "monster": (39998, 2.312, 5.687, 0.156),
@@ -125,7 +128,7 @@ def measure(size: str, data: Path, repeats: int) -> dict:
     animation = ["transfer"]
     colds, nodes = [], []
     for _ in range(repeats):
-        session = Session(graph.copy(), cache_dir=False)
+        session = Session(graph.copy(), cache_dir=False, memory_bytes=MEMORY[size])
         seconds, per_node = timed_run(session, animation)
         colds.append(seconds)
         nodes.append(per_node)

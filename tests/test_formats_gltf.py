@@ -39,7 +39,7 @@ def accessor_values(gltf, index: int) -> np.ndarray:
 
 @pytest.fixture
 def written(tmp_path):
-    animation = bent_strip()
+    animation = bent_strip(48)  # an animation's usual length: 48 morph targets
     path = tmp_path / "strip.glb"
     write_animation(path, animation)
     return animation, path, pygltflib.GLTF2().load(str(path))
