@@ -62,7 +62,7 @@ def test_glb_mesh_has_one_morph_target_per_frame_with_exact_min_max(written):
         np.testing.assert_array_equal(accessor.max, displacement.max(axis=0))
         np.testing.assert_allclose(accessor_values(gltf, primitive.attributes.POSITION) + displacement,
                                    animation.frames[i], atol=1e-6)
-    assert gltf.meshes[0].weights == [1.0, 0.0, 0.0, 0.0, 0.0]
+    assert gltf.meshes[0].weights == [1.0] + [0.0] * (animation.n_frames - 1)
     assert gltf.meshes[0].extras["targetNames"][:2] == ["frame_0000", "frame_0001"]
 
 
@@ -74,9 +74,9 @@ def test_glb_animation_shows_frame_i_alone_at_time_i_over_fps(written):
     sampler = clip.samplers[channel.sampler]
     assert sampler.interpolation == "LINEAR"
     times = accessor_values(gltf, sampler.input)
-    np.testing.assert_allclose(times, np.arange(5) / 12.0, rtol=1e-6)
+    np.testing.assert_allclose(times, np.arange(animation.n_frames) / 12.0, rtol=1e-6)
     assert gltf.accessors[sampler.input].min == [0.0]
-    assert gltf.accessors[sampler.input].max == pytest.approx([4 / 12.0])
+    assert gltf.accessors[sampler.input].max == pytest.approx([(animation.n_frames - 1) / 12.0])
     weights = accessor_values(gltf, sampler.output).reshape(len(times), -1)
     np.testing.assert_array_equal(weights, np.eye(animation.n_frames))
     assert gltf.scenes[gltf.scene].nodes == [0] and gltf.nodes[0].mesh == 0
