@@ -47,6 +47,10 @@ from animsynth.nodes.rotations import polar_rotations
 RADIUS = 0.02
 MAX_NEIGHBOURS = 64
 
+# Target faces matched at a time: bounds the (faces x neighbours) temporaries to a
+# few hundred megabytes at any mesh size.
+CHUNK = 1 << 16
+
 # Centroid distance, relative to the diagonal, below which two faces are the same face.
 EXACT_MATCH = 1e-9
 
@@ -94,36 +98,57 @@ def compatible_faces(
     m_t, m_s = len(target_faces), len(source_faces)
 
     diagonal = bounding_box_diagonal(target_warped)
-    distance, nearest = tree.query(
-        target_centroids,
-        k=min(max_neighbours, m_s),
-        distance_upper_bound=radius * diagonal,
-        workers=-1,
-    )
-    distance, nearest = distance.reshape(m_t, -1), nearest.reshape(m_t, -1)
+    pairs = [
+        _compatible_pairs(tree, target_centroids[chunk], target_normals[chunk], source_normals,
+                          min(max_neighbours, m_s), radius * diagonal, EXACT_MATCH * diagonal)
+        for chunk in (slice(first, first + CHUNK) for first in range(0, m_t, CHUNK))
+    ]
+    rows = np.concatenate([chunk_rows + first for (chunk_rows, _), first
+                           in zip(pairs, range(0, m_t, CHUNK))])
+    cols = np.concatenate([chunk_cols for _, chunk_cols in pairs])
+    count = np.bincount(rows, minlength=m_t)
+    return sp.csr_matrix((1.0 / count[rows], (rows, cols)), shape=(m_t, m_s))
+
+
+def _compatible_pairs(tree: cKDTree, centroids: np.ndarray, normals: np.ndarray,
+                      source_normals: np.ndarray, k: int, bound: float,
+                      exact: float) -> tuple[np.ndarray, np.ndarray]:
+    """(target row, source face) pairs of the compatible faces of some target faces.
+
+    Parameters
+    ----------
+    tree : cKDTree of the source centroids
+    centroids, normals : (c, 3) float arrays of the target faces
+    source_normals : (m_s, 3) float array
+    k : int, neighbours to look at
+    bound, exact : float, the radius and the coincidence distance, absolute
+
+    Returns
+    -------
+    rows : (p,) int array, indices into ``centroids``
+    cols : (p,) int array, source faces
+    """
+    distance, nearest = tree.query(centroids, k=k, distance_upper_bound=bound, workers=-1)
+    distance, nearest = distance.reshape(len(centroids), -1), nearest.reshape(len(centroids), -1)
     within = np.isfinite(distance)
     nearest = np.where(within, nearest, 0)
-    facing = np.einsum("ij,ikj->ik", target_normals, source_normals[nearest]) > 0
+    facing = np.einsum("ij,ikj->ik", normals, source_normals[nearest]) > 0
     compatible = within & facing
     # A face that lands exactly on a source face has found its match; averaging its
     # neighbours in would only blur it (and would break self-transfer).
-    exact = compatible[:, 0] & (distance[:, 0] <= EXACT_MATCH * diagonal)
-    compatible[exact, 1:] = False
+    compatible[compatible[:, 0] & (distance[:, 0] <= exact), 1:] = False
     rows, slots = np.nonzero(compatible)
     cols = nearest[rows, slots]
-
     lonely = np.flatnonzero(~compatible.any(axis=1))
     if len(lonely):
-        _, candidates = tree.query(target_centroids[lonely], k=min(FALLBACK_CANDIDATES, m_s))
+        _, candidates = tree.query(centroids[lonely], k=min(FALLBACK_CANDIDATES, tree.n))
         candidates = candidates.reshape(len(lonely), -1)
-        passes = np.einsum("ij,ikj->ik", target_normals[lonely], source_normals[candidates]) > 0
+        passes = np.einsum("ij,ikj->ik", normals[lonely], source_normals[candidates]) > 0
         # argmax picks the first (nearest) passing candidate, or the nearest when none pass.
         fallback = candidates[np.arange(len(lonely)), np.argmax(passes, axis=1)]
         rows = np.concatenate([rows, lonely])
         cols = np.concatenate([cols, fallback])
-
-    count = np.bincount(rows, minlength=m_t)
-    return sp.csr_matrix((1.0 / count[rows], (rows, cols)), shape=(m_t, m_s))
+    return rows, cols
 
 
 def map_face_field(correspondence: sp.csr_matrix, field: np.ndarray) -> np.ndarray:

@@ -41,7 +41,7 @@ SIZES = {"dino": (20000, 48), "monster": (40000, 48), "elephant": (84638, 48),
          "million": (1_000_000, 10)}
 # The memory cache of each size's session: the default, except where the values a
 # scribble change needs (mapped gradients, correspondence) outgrow it.
-MEMORY = {"dino": 1 << 30, "monster": 1 << 30, "elephant": 1 << 30, "million": 6 << 30}
+MEMORY = {"dino": 1 << 30, "monster": 1 << 30, "elephant": 1 << 30, "million": 3 << 30}
 # Wang & Lee, Table 1 (C++ on a Pentium 4 3.4 GHz): triangles, blending,
 # factorization and solve per frame, in seconds.
 PAPER = {"dino": (20000, 1.063, 1.688, 0.078), "monster": (39998, 2.312, 5.687, 0.156),
