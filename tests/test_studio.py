@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import networkx as nx
@@ -12,6 +14,7 @@ import numpy as np
 import pytest
 
 from animsynth.graph import load_graph
+from animsynth.nodes.formats import read_animation
 from animsynth.runtime.cli import build_parser, load_plugins
 from animsynth.runtime.session import Session
 from animsynth.runtime.studio import (
@@ -178,10 +181,22 @@ def test_a_saved_graph_loads_with_the_edit(studio):
     path = studio.save("edited.json")
     assert path.parent == Path(studio.graph.base_dir).resolve()
     saved = json.loads(path.read_text())["nodes"]["wings_scribble"]["params"]
-    assert saved["faces"] == studio.graph.nodes["wings_scribble"].params["faces"]
+    assert saved == studio.graph.nodes["wings_scribble"].params  # edited or not
     assert load_graph(path) == studio.graph
     with pytest.raises(ValueError):
         studio.save("../escaped.json")
+
+
+def test_a_graph_saved_from_the_studio_runs_to_the_animation_it_showed(studio, tmp_path):
+    path = studio.save("shown.json")
+    report = tmp_path / "report.json"
+    run = subprocess.run([sys.executable, "-m", "animsynth.runtime.cli", "run", str(path),
+                          "--no-cache", "-q", "--report", str(report)],
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    written = read_animation(Path(path).parent / "out" / "monster.npz")
+    # The saved file holds float32, as every writer does.
+    np.testing.assert_allclose(written.frames, studio.animation().frames, atol=1e-5)
 
 
 def test_malformed_edits_are_rejected_and_leave_the_graph_alone(studio):
