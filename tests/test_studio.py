@@ -22,6 +22,7 @@ from animsynth.runtime.studio import (
     brush_faces,
     face_centroids,
     face_groups,
+    heat_labels,
     inside_folder,
     layer_labels,
     painted,
@@ -29,7 +30,6 @@ from animsynth.runtime.studio import (
     result_ref,
     scribble_changes,
     scribble_nodes,
-    weight_labels,
 )
 
 MONSTER = Path(__file__).resolve().parents[1] / "graphs" / "monster.json"
@@ -102,7 +102,7 @@ def test_layers_colour_their_faces_later_ones_on_top():
     np.testing.assert_array_equal(labels, [0, 1, 1, -1, -1])
     groups = face_groups(labels)
     assert {k: list(v) for k, v in groups.items()} == {-1: [3, 4], 0: [0], 1: [1, 2]}
-    np.testing.assert_array_equal(weight_labels(np.array([0.0, 0.5, 1.0, np.nan, 2.0]), 4),
+    np.testing.assert_array_equal(heat_labels(np.array([0.0, 0.5, 1.0, np.nan, 2.0]), 4),
                                   [0, 2, 3, 0, 3])
 
 
@@ -147,8 +147,9 @@ def ray_onto(model: StudioModel, face: int) -> tuple[np.ndarray, np.ndarray]:
 def test_the_studio_finds_the_layers_the_target_and_the_result(studio):
     assert scribble_nodes(studio.graph) == ["wings_scribble", "legs_scribble", "arms_scribble"]
     assert studio.mesh_ref == "monster.mesh" and result_ref(studio.graph) == "animation.animation"
-    assert studio.overlay_refs["legs_scribble"] == {"selection": "legs_selection.selection",
-                                                    "weights": "legs_weights.weights"}
+    chain = studio.chains["legs_scribble"]
+    assert (chain.selection, chain.weights) == ("legs_selection.selection", "legs_weights.weights")
+    assert (chain.layer_node, chain.source, chain.markers) == ("legs", "legs_source", "legs_markers")
     assert not {"save_npz", "filmstrip", "movie"} & set(studio.targets())
     labels = studio.labels("scribbles", "wings_scribble")
     assert set(np.unique(labels)) == {-1, 0, 1, 2}
@@ -266,7 +267,7 @@ def test_painting_in_the_browser_recomputes_downstream_and_replays(browser_page,
         assert wait_for(lambda: any(c.camera.update_timestamp for c in app.server.get_clients()
                                     .values())), "the page never reported its camera"
         app.playing.value = False  # hold one frame so the canvas can be compared
-        app.mode.value, app.radius.value = "erase", 0.8
+        app.tool.value, app.radius.value = "erase", 0.8
         camera = next(iter(app.server.get_clients().values())).camera
         model = app.model
         before = model.graph.nodes["wings_scribble"].to_json()

@@ -1,0 +1,796 @@
+"""The studio's state without a browser: :class:`StudioModel` over one session.
+
+Every edit changes the graph (one node's parameters where it can: a
+scribble, a layer's timing, a markers node; a few nodes for a new layer, a
+removed one or a committed pose), re-runs what the studio shows, and
+returns an :class:`Edit` with the run. The session's caches make the run
+recompute only what is downstream of the change. An edit whose run fails
+is undone, and the failure raised as a ValueError; the graph never stays
+broken.
+
+Pose edits are previewed through *transient* nodes (ids starting with
+``studio_``): a scribble of the picked stiff part, its selection and
+blending weights, a ``pose`` node, and a ``transfer`` of the frame on
+screen alone, which reuses the result's factorization. They are left out
+of what is saved; committing a pose renames them into the graph and wires
+the rotations into the result's transfer.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from animsynth.graph import registry
+from animsynth.graph.errors import GraphError, Problem
+from animsynth.graph.fileformat import save_graph
+from animsynth.graph.model import Graph, NodeSpec
+from animsynth.graph.validate import graph_problems
+from animsynth.runtime.session import RunResult, Session
+from animsynth.runtime.studio.layers import (
+    LAYER_SUFFIXES,
+    LAYER_TYPES,
+    LayerChain,
+    input_ref,
+    inserted_before,
+    layer_chain,
+    layer_specs,
+    node_of,
+    output_refs_of_type,
+    private_nodes,
+    readers,
+    renamed,
+    result_ref,
+    rewired,
+    scribble_nodes,
+    unused_name,
+)
+from animsynth.runtime.studio.overlays import OVERLAYS, heat_labels, layer_labels, part_labels
+from animsynth.runtime.studio.picking import View, rectangle_faces, stroke_faces
+
+TRANSIENT_PREFIX = "studio_"
+# The pose preview's nodes, by role; committing keeps all but the frame.
+POSE_ROLES = ("part", "selection", "weights", "rotations", "frame")
+EXPORT_SUFFIXES = (".glb", ".npz", ".pc2")
+# How far from a rotation a view matrix may be (the pose node's own tolerance).
+ROTATION_TOLERANCE = 1e-6
+
+
+def painted(mask: np.ndarray, brushed: np.ndarray, erase: bool) -> np.ndarray:
+    """A scribble mask with the brushed face ids added (or removed when ``erase``)."""
+    result = np.asarray(mask, dtype=bool).copy()
+    result[brushed] = not erase
+    return result
+
+
+def scribble_changes(params: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
+    """The parameter values that make a scribble node mark exactly ``mask``.
+
+    The mask becomes the ``faces`` list; vertex ids, spheres, strokes and
+    ``all`` are cleared when set, because erasing must be able to remove
+    faces that a sphere marked. Only parameters that change are returned.
+    """
+    wanted: dict[str, Any] = {"faces": [int(i) for i in np.flatnonzero(mask)]}
+    for name, empty in (("vertices", []), ("spheres", []), ("strokes", []), ("all", False)):
+        if params.get(name):
+            wanted[name] = empty
+    return {name: value for name, value in wanted.items() if params.get(name) != value}
+
+
+def layer_frame(frame: int, n_layer: int, start: int, speed: float, wrap: str) -> int:
+    """The layer frame shown at output frame ``frame`` (the blend nodes' timing, rounded
+    down): its first frame until ``start``, then ``speed`` layer frames per frame."""
+    time_ = max(frame - start, 0) * speed
+    shown = time_ % n_layer if wrap == "loop" else min(time_, n_layer - 1)
+    return int(np.floor(shown))
+
+
+def inside_folder(folder: Path, name: str, suffixes: Sequence[str] = (".json",)) -> Path:
+    """``name`` as a path inside ``folder``, with one of the allowed suffixes.
+
+    Raises
+    ------
+    ValueError
+        the name leaves the folder (``..``, an absolute path, a symlink out) or
+        has another suffix.
+    """
+    root = folder.resolve()
+    path = (root / str(name)).resolve()
+    if path.parent != root and root not in path.parents:
+        raise ValueError(f"{name!r} is outside the graph's folder {root}")
+    if path.suffix not in suffixes:
+        raise ValueError(f"{name!r}: the file name must end in {' or '.join(suffixes)}")
+    return path
+
+
+@dataclass(frozen=True)
+class NodeTiming:
+    """One node that a run computed, and how long it took."""
+
+    node_id: str
+    seconds: float
+
+
+def computed_nodes(result: RunResult) -> list[NodeTiming]:
+    """The nodes a run computed (not those it found cached), in run order."""
+    return [NodeTiming(node_id, state.seconds) for node_id, state in result.states.items()
+            if state.status == "computed"]
+
+
+def describe_run(result: RunResult, seconds: float) -> str:
+    """Markdown telling what a run recomputed, how long each took, and what failed."""
+    timings = computed_nodes(result)
+    cached = sum(state.status == "cached" for state in result.states.values())
+    lines = [f"**{len(timings)} recomputed, {cached} cached, {seconds:.2f} s**", ""]
+    lines += [f"- `{t.node_id}` {t.seconds * 1000:.0f} ms" for t in timings]
+    lines += [f"- failed: {failure}" for failure in result.failures]
+    return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class Edit:
+    """What one edit did: the node it is about, what it set, the run after it.
+
+    ``result`` is None when nothing changed (and nothing ran); ``faces`` are
+    the faces a brush stroke or a pose covered, empty for other edits.
+    """
+
+    node_id: str
+    changes: dict[str, Any]
+    result: RunResult | None
+    seconds: float
+    faces: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+
+
+def whole_number(value: Any, name: str, low: int, high: int) -> int:
+    """``value`` as an int in [low, high).
+
+    Raises
+    ------
+    ValueError
+        not an integer (bools and floats with a fraction are refused) or out of range.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer, float)) or (
+            isinstance(value, float) and not value.is_integer()):
+        raise ValueError(f"{name} must be a whole number, got {value!r}")
+    if not low <= int(value) < high:
+        raise ValueError(f"{name} {int(value)} is out of range: {low} to {high - 1}")
+    return int(value)
+
+
+def finite_number(value: Any, name: str) -> float:
+    """``value`` as a finite float; ValueError otherwise."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+            or not np.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def face_ids(faces: Any, n_faces: int) -> np.ndarray:
+    """Face ids as a (k,) int64 array, each in [0, n_faces); ValueError otherwise."""
+    ids = np.asarray(faces)
+    if ids.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    if ids.ndim != 1 or not np.issubdtype(ids.dtype, np.integer):
+        raise ValueError(f"faces must be a 1-D list of face ids, got shape {ids.shape} "
+                         f"of {ids.dtype}")
+    if ids.min() < 0 or ids.max() >= n_faces:
+        raise ValueError(f"face ids must lie in 0..{n_faces - 1}")
+    return ids.astype(np.int64)
+
+
+def view_matrix(view_rotation: Any) -> np.ndarray:
+    """A (3, 3) view-to-world rotation as the pose node takes it; ValueError otherwise."""
+    view = np.asarray(view_rotation, dtype=np.float64)
+    if view.shape != (3, 3) or not np.isfinite(view).all() \
+            or np.abs(view.T @ view - np.eye(3)).max() > ROTATION_TOLERANCE \
+            or abs(np.linalg.det(view) - 1.0) > ROTATION_TOLERANCE:
+        raise ValueError("view_rotation must be a 3x3 rotation matrix (view-to-world)")
+    return view
+
+
+class StudioModel:
+    """The studio's state without a browser: a session, its layers and the last run.
+
+    Every method holds one lock, because viser calls back from a thread pool
+    and the session is not meant for concurrent runs.
+
+    Parameters
+    ----------
+    session : the session over the graph; the graph's ``base_dir`` is the
+        only folder the studio writes to.
+
+    Raises
+    ------
+    GraphError
+        the graph has no scribble node or makes no animation.
+    """
+
+    def __init__(self, session: Session) -> None:
+        self.session = session
+        self.graph = session.graph
+        self.lock = threading.RLock()
+        self.last: RunResult | None = None
+        self.last_seconds = 0.0
+        # The last pose preview's run and seconds, and the part it turned.
+        self.last_preview: tuple[RunResult, float] | None = None
+        self.pose_faces = np.zeros(0, dtype=np.int64)
+        self._read_structure()
+        self.mesh_ref = str(self.graph.nodes[self.layers[0]].inputs["mesh"])
+
+    def _read_structure(self) -> None:
+        """Find the layers, their chains and the result again (after a structural edit)."""
+        layers = scribble_nodes(self.graph)
+        if not layers:
+            raise GraphError([Problem("(graph)", "it has no scribble node for the studio to edit")])
+        self.result_ref = result_ref(self.graph)
+        self.layers = layers
+        self.chains: dict[str, LayerChain] = {layer: layer_chain(self.graph, layer)
+                                              for layer in layers}
+
+    @property
+    def result_node(self) -> str:
+        return str(node_of(self.result_ref))
+
+    # -- running ----------------------------------------------------------------------
+    def targets(self) -> list[str]:
+        """The nodes the studio shows: the result, the target mesh, and each layer's
+        scribble, selection, weights, partition, source, indicator and markers. Save,
+        picture and pose-preview nodes are left out, so that an edit writes no file."""
+        refs = [self.result_ref, self.mesh_ref]
+        for chain in self.chains.values():
+            refs += [chain.scribble, chain.selection, chain.weights, chain.partition,
+                     chain.source, chain.indicator, chain.markers]
+        return list(dict.fromkeys(str(node_of(ref)) for ref in refs if ref))
+
+    def run(self) -> RunResult:
+        """Run what the studio shows; only what changed since the last run recomputes."""
+        with self.lock:
+            start = time.perf_counter()
+            self.last = self.session.run(self.targets())
+            self.last_seconds = time.perf_counter() - start
+            return self.last
+
+    def value(self, ref: str) -> Any:
+        """A value of the last run (running first if there was none)."""
+        with self.lock:
+            return (self.last or self.run())[ref]
+
+    def _edit(self, node_id: str, apply: Any, changes: dict[str, Any],
+              faces: np.ndarray | None = None) -> Edit:
+        """Apply a change to the graph and run; undo it if the graph or the run fails.
+
+        ``apply`` is a function of no arguments that changes ``self.graph``.
+        """
+        before = {k: NodeSpec(s.id, s.type, dict(s.params), dict(s.inputs), s.cache)
+                  for k, s in self.graph.nodes.items()}
+        try:
+            apply()
+            problems = graph_problems(self.graph)
+            if problems:
+                raise GraphError(problems)
+            self._read_structure()
+            result = self.run()
+            if result.failures:
+                raise ValueError(f"the edit was undone: {result.failures[0]}")
+        except (GraphError, ValueError):
+            self.graph.nodes = before
+            self._read_structure()
+            self.run()
+            raise
+        faces = np.zeros(0, dtype=np.int64) if faces is None else faces
+        return Edit(node_id, changes, result, self.last_seconds, faces)
+
+    # -- what is shown ----------------------------------------------------------------
+    def target_mesh(self) -> Any:
+        """The mesh the scribbles are drawn on (``vertices``, ``faces``)."""
+        return self.value(self.mesh_ref)
+
+    def animation(self) -> Any:
+        """The result animation (``frames``, ``fps``, ``reference``)."""
+        return self.value(self.result_ref)
+
+    def chain(self, layer: str, *needs: str) -> LayerChain:
+        """A layer's chain, checked to have the named parts.
+
+        Raises
+        ------
+        ValueError
+            an unknown layer, or one without a needed part.
+        """
+        if layer not in self.layers:
+            raise ValueError(f"no layer {layer!r}; the layers are {self.layers}")
+        chain = self.chains[layer]
+        missing = [name for name in needs if getattr(chain, name) is None]
+        if missing:
+            raise ValueError(f"layer {layer!r} has no {', '.join(missing)} in this graph")
+        return chain
+
+    def labels(self, overlay: str, layer: str) -> np.ndarray:
+        """A label per target face for an overlay (see :data:`OVERLAYS`); -1 is uncoloured.
+
+        Raises
+        ------
+        ValueError
+            an unknown overlay or layer.
+        """
+        chain = self.chain(layer)
+        if overlay not in OVERLAYS:
+            raise ValueError(f"no overlay {overlay!r}; the overlays are {list(OVERLAYS)}")
+        n_faces = len(self.target_mesh().faces)
+        if overlay == "scribbles":
+            return layer_labels(n_faces, [self.value(node) for node in self.layers])
+        ref = {"selection": chain.selection, "weights": chain.weights, "indicator": chain.partition,
+               "partitions": chain.partition}.get(overlay)
+        if ref is None:
+            return np.full(n_faces, -1, dtype=np.int64)
+        if overlay == "selection":
+            return np.where(np.asarray(self.value(ref), dtype=bool), self.layers.index(layer), -1)
+        if overlay == "weights":
+            return heat_labels(self.value(ref))
+        partition = self.value(ref)
+        return heat_labels(partition.flexibility) if overlay == "indicator" \
+            else part_labels(partition.parts)
+
+    def param(self, node_id: str, name: str) -> Any:
+        """A node's parameter, its type's default when the graph does not set it."""
+        spec = self.graph.nodes[node_id]
+        return spec.params.get(name, registry.get(spec.type).params[name].default)
+
+    def layer_settings(self, layer: str) -> dict[str, Any]:
+        """The layer node's mode (its type), start frame and speed."""
+        node = self.chain(layer, "layer_node").layer_node
+        return {"mode": self.graph.nodes[node].type, "start": self.param(node, "start"),
+                "speed": self.param(node, "speed")}
+
+    def source_animation(self, layer: str) -> Any:
+        """The animation a layer takes its motion from."""
+        return self.value(self.chain(layer, "source").source)
+
+    def source_indicator(self, layer: str) -> np.ndarray | None:
+        """The flexibility of the layer's source faces (where markers matter), or None."""
+        chain = self.chain(layer)
+        return None if chain.indicator is None else self.value(chain.indicator)
+
+    def source_frame(self, layer: str, frame: int) -> int:
+        """The source frame the layer plays at the result's ``frame``."""
+        node = self.chain(layer, "layer_node").layer_node
+        return layer_frame(frame, self.source_animation(layer).n_frames, self.param(node, "start"),
+                           self.param(node, "speed"), self.param(node, "wrap"))
+
+    def markers(self, layer: str) -> np.ndarray:
+        """(p, 2) int array, the layer's (source vertex, target vertex) pairs."""
+        return np.asarray(self.value(self.chain(layer, "markers").markers), dtype=np.int64)
+
+    def source_candidates(self) -> list[str]:
+        """Nodes a new layer can take its source from: those giving an animation and its
+        mesh (the graph's loaders and creatures)."""
+        return [node_id for node_id in self.graph.nodes
+                if not node_id.startswith(TRANSIENT_PREFIX)
+                and output_refs_of_type(self.graph, node_id, "Animation")
+                and output_refs_of_type(self.graph, node_id, "Mesh")]
+
+    # -- scribbles ----------------------------------------------------------------------
+    def paint_faces(self, layer: str, faces: np.ndarray, erase: bool = False) -> Edit:
+        """Add face ids to a layer's scribble (or remove them) and re-run.
+
+        This is the brush stroke once the pointer input became faces; the
+        other painting methods build on it.
+
+        Parameters
+        ----------
+        layer : a scribble node id, one of :attr:`layers`
+        faces : (k,) int array of target face ids
+        erase : remove the faces instead of adding them
+
+        Returns
+        -------
+        Edit, with ``result`` None when the scribble already was so.
+
+        Raises
+        ------
+        ValueError
+            an unknown layer, or face ids that are not ids of the target's faces.
+        """
+        with self.lock:
+            self.chain(layer)
+            ids = face_ids(faces, len(self.target_mesh().faces))
+            mask = painted(self.value(layer), ids, erase)
+            changes = scribble_changes(self.graph.nodes[layer].params, mask)
+            if not changes:
+                return Edit(layer, changes, None, 0.0, ids)
+
+            def apply() -> None:
+                for name, value in changes.items():
+                    self.session.set(layer, name, value)
+
+            return self._edit(layer, apply, changes, ids)
+
+    def paint_stroke(self, layer: str, rays: Sequence[tuple[Sequence[float], Sequence[float]]],
+                     radius: float, erase: bool = False) -> Edit | None:
+        """Paint (or erase) a brush stroke: a dab of ``radius`` where each ray hits the
+        target; None when every ray misses.
+
+        Raises
+        ------
+        ValueError
+            an unknown layer or a radius that is not a positive number.
+        """
+        self.chain(layer)
+        if finite_number(radius, "brush radius") <= 0:
+            raise ValueError(f"brush radius must be positive, got {radius!r}")
+        with self.lock:
+            mesh = self.target_mesh()
+            faces = stroke_faces(mesh.vertices, mesh.faces, rays, float(radius))
+            return self.paint_faces(layer, faces, erase) if len(faces) else None
+
+    def paint(self, layer: str, origin: Sequence[float], direction: Sequence[float],
+              radius: float, erase: bool = False) -> Edit | None:
+        """One brush dab where a ray hits the target (see :meth:`paint_stroke`)."""
+        return self.paint_stroke(layer, [(origin, direction)], radius, erase)
+
+    def paint_rectangle(self, layer: str, view: View, corner_a: Sequence[float],
+                        corner_b: Sequence[float], erase: bool = False) -> Edit | None:
+        """Paint (or erase) the faces a screen rectangle selects
+        (:func:`~animsynth.runtime.studio.picking.rectangle_faces`); None when it takes none."""
+        with self.lock:
+            mesh = self.target_mesh()
+            faces = rectangle_faces(mesh.vertices, mesh.faces, view, corner_a, corner_b)
+            return self.paint_faces(layer, faces, erase) if len(faces) else None
+
+    # -- layers -----------------------------------------------------------------------
+    def add_layer(self, source: str | dict[str, Any], mode: str = "blend",
+                  faces: Sequence[int] = (), name: str | None = None) -> Edit:
+        """Lay a new source animation over the stack, where ``faces`` are scribbled.
+
+        The paper's whole chain is added (gradients, indicator, markers, warp,
+        correspondence, mapped gradients, partition, scribble, selection,
+        blending system and weights, and the blend or compound node) and the
+        new layer node becomes the result transfer's gradients, over what it
+        read before.
+
+        Parameters
+        ----------
+        source : the id of a node giving an animation and its mesh (a loader or
+            a creature, :meth:`source_candidates`), or the parameters of a new
+            ``creature`` node (e.g. ``{"kind": "bird", "motion": "flap"}``)
+        mode : "blend" or "compound"
+        faces : the new scribble's target faces
+        name : the layer node's id; by default ``layer``, ``layer2``...
+
+        Markers come from the landmarks when source and target both have them
+        (procedural creatures), else from another layer of the same source.
+
+        Raises
+        ------
+        ValueError
+            an unknown source or mode, no way to find markers, bad faces, a taken name.
+        """
+        if mode not in LAYER_TYPES:
+            raise ValueError(f"mode must be one of {list(LAYER_TYPES)}, got {mode!r}")
+        with self.lock:
+            ids = face_ids(list(faces), len(self.target_mesh().faces))
+            name = name or unused_name(self.graph, "layer", LAYER_SUFFIXES)
+            if name in self.graph.nodes or any(f"{name}_{s}" in self.graph.nodes
+                                               for s in LAYER_SUFFIXES):
+                raise ValueError(f"the name {name!r} is taken")
+            new: list[NodeSpec] = []
+            if isinstance(source, dict):
+                new.append(NodeSpec(f"{name}_source", "creature", params=dict(source)))
+                source_id = f"{name}_source"
+                graph = Graph(self.graph.base_dir)
+                graph.nodes = {**self.graph.nodes, source_id: new[0]}
+            elif source in self.source_candidates():
+                source_id, graph = str(source), self.graph
+            else:
+                raise ValueError(f"no source {source!r}; choose one of {self.source_candidates()} "
+                                 "or give a creature's parameters")
+            animation = output_refs_of_type(graph, source_id, "Animation")[0]
+            source_mesh = output_refs_of_type(graph, source_id, "Mesh")[0]
+            markers = self._new_markers(graph, name, source_id, source_mesh)
+            base = input_ref(self.graph, self.result_node, "gradients")
+            new += layer_specs(name, mode, animation, source_mesh, self.mesh_ref, markers, base,
+                               [int(i) for i in ids])
+
+            def apply() -> None:
+                self.graph.nodes = inserted_before(self.graph.nodes, self.result_node, new)
+                self.graph.nodes[self.result_node].inputs["gradients"] = name
+
+            return self._edit(name, apply, {"added": [spec.id for spec in new]}, ids)
+
+    def _new_markers(self, graph: Graph, name: str, source_id: str,
+                     source_mesh: str) -> str | NodeSpec:
+        """Markers for a new layer: from shared landmarks, else another layer's."""
+        source_marks = output_refs_of_type(graph, source_id, "Landmarks")
+        target_marks = output_refs_of_type(graph, str(node_of(self.mesh_ref)), "Landmarks")
+        if source_marks and target_marks:
+            return NodeSpec(f"{name}_markers", "creature_markers",
+                            inputs={"source": source_marks[0], "target": target_marks[0]})
+        for chain in self.chains.values():
+            if chain.source_mesh == source_mesh and chain.markers is not None:
+                return chain.markers
+        raise ValueError(f"no markers between {source_id!r} and the target: it has no "
+                         "landmarks and no layer of it has markers to share")
+
+    def remove_layer(self, layer: str) -> Edit:
+        """Take a layer out: whatever read its layer node reads its base instead, and
+        the nodes only it used go (its pictures too).
+
+        Raises
+        ------
+        ValueError
+            an unknown layer, or a layer without base that the transfer reads
+            directly (nothing would be left to transfer).
+        """
+        with self.lock:
+            node = self.chain(layer, "layer_node").layer_node
+            base = input_ref(self.graph, node, "base")
+            for reader, port in readers(self.graph, node):
+                if base is None and not registry.get(self.graph.nodes[reader].type) \
+                        .inputs[port].optional:
+                    raise ValueError(f"layer {layer!r} has no base and {reader!r} needs its "
+                                     "gradients; it cannot be removed")
+            self.discard_pose()
+            graph = Graph(self.graph.base_dir)
+            graph.nodes = rewired(self.graph, node, base)
+            gone = private_nodes(graph, node)
+
+            def apply() -> None:
+                self.graph.nodes = {k: s for k, s in graph.nodes.items() if k not in gone}
+
+            return self._edit(node, apply, {"removed": sorted(gone)})
+
+    def set_layer(self, layer: str, mode: str | None = None, start: int | None = None,
+                  speed: float | None = None) -> Edit:
+        """Change a layer's mode (blend or compound), start frame or speed.
+
+        Raises
+        ------
+        ValueError, GraphError
+            an unknown layer or mode, a start or speed out of the node's range.
+        """
+        with self.lock:
+            node = self.chain(layer, "layer_node").layer_node
+            spec = self.graph.nodes[node]
+            if mode is not None and mode not in LAYER_TYPES:
+                raise ValueError(f"mode must be one of {list(LAYER_TYPES)}, got {mode!r}")
+            changes: dict[str, Any] = {}
+            if mode is not None and mode != spec.type:
+                changes["mode"] = mode
+            for name, value in (("start", start), ("speed", speed)):
+                if value is not None and value != self.param(node, name):
+                    changes[name] = value
+            if not changes:
+                return Edit(node, changes, None, 0.0)
+
+            def apply() -> None:
+                if "mode" in changes:
+                    self.graph.nodes[node] = NodeSpec(node, mode, spec.params, spec.inputs,
+                                                      spec.cache)
+                for name in ("start", "speed"):
+                    if name in changes:
+                        self.session.set(node, name, changes[name])
+
+            return self._edit(node, apply, changes)
+
+    # -- markers ----------------------------------------------------------------------
+    def add_marker(self, layer: str, source_vertex: int, target_vertex: int) -> Edit:
+        """Add a (source vertex, target vertex) pair to a layer's markers and re-run.
+
+        Raises
+        ------
+        ValueError
+            an unknown layer, vertex ids out of range.
+        """
+        with self.lock:
+            chain = self.chain(layer, "markers", "source_mesh")
+            n_source = len(self.value(chain.source_mesh).vertices)
+            pair = [whole_number(source_vertex, "source vertex", 0, n_source),
+                    whole_number(target_vertex, "target vertex", 0,
+                                 len(self.target_mesh().vertices))]
+            pairs = self.markers(layer).tolist()
+            if pair in pairs:
+                return Edit(str(chain.markers_node), {}, None, 0.0)
+            return self._set_markers(chain, pairs + [pair])
+
+    def remove_marker(self, layer: str, index: int) -> Edit:
+        """Remove the ``index``-th pair of a layer's markers and re-run.
+
+        Raises
+        ------
+        ValueError
+            an unknown layer, an index out of range, the last pair (the warp needs one).
+        """
+        with self.lock:
+            chain = self.chain(layer, "markers", "source_mesh")
+            pairs = self.markers(layer).tolist()
+            index = whole_number(index, "marker index", 0, len(pairs))
+            if len(pairs) == 1:
+                raise ValueError("the last marker pair cannot be removed: the warp needs one")
+            return self._set_markers(chain, pairs[:index] + pairs[index + 1:])
+
+    def _set_markers(self, chain: LayerChain, pairs: list[list[int]]) -> Edit:
+        """Make the layer's markers node a ``load_markers`` node with these inline pairs.
+
+        A node of another type (``creature_markers``) is replaced in place, under
+        the same id, so that what reads it still does and the graph saves as it runs.
+        """
+        node = str(chain.markers_node)
+        spec = self.graph.nodes[node]
+        inputs = dict(spec.inputs) if spec.type == "load_markers" else {
+            "source": str(chain.source_mesh), "target": self.mesh_ref}
+        params = {k: v for k, v in spec.params.items() if k != "path"} \
+            if spec.type == "load_markers" else {}
+        params["pairs"] = pairs
+
+        def apply() -> None:
+            self.graph.nodes[node] = NodeSpec(node, "load_markers", params, inputs, spec.cache)
+
+        return self._edit(node, apply, {"pairs": pairs})
+
+    # -- pose ---------------------------------------------------------------------------
+    def _pose_specs(self, chain: LayerChain, part_faces: np.ndarray, angle: float,
+                    view: np.ndarray | None, frame: int) -> list[NodeSpec]:
+        """The pose preview's nodes (see the module docstring)."""
+        ids = {role: f"{TRANSIENT_PREFIX}pose_{role}" for role in POSE_ROLES}
+        transfer = self.graph.nodes[self.result_node]
+        pose_params: dict[str, Any] = {"axis": [0.0, 0.0, 1.0], "angle": angle}
+        if view is not None:
+            pose_params["view"] = view.tolist()
+        pose_inputs = {"weights": ids["weights"]}
+        if "rotations" in transfer.inputs:
+            pose_inputs["rotations"] = transfer.inputs["rotations"]  # earlier edits first
+        frame_params = {name: value for name, value in transfer.params.items() if name != "frames"}
+        frame_params["frames"] = [frame]
+        return [
+            NodeSpec(ids["part"], "scribble", {"faces": [int(f) for f in part_faces]},
+                     {"mesh": self.mesh_ref}),
+            NodeSpec(ids["selection"], "select", inputs={"partition": str(chain.partition),
+                                                         "scribble": ids["part"]}),
+            NodeSpec(ids["weights"], "blend_weights",
+                     inputs={"system": str(chain.blend_system), "selection": ids["selection"]}),
+            NodeSpec(ids["rotations"], "pose", pose_params, pose_inputs),
+            # Memory only: a preview frame is worth nothing on disk.
+            NodeSpec(ids["frame"], "transfer", frame_params,
+                     {**{k: v for k, v in transfer.inputs.items() if k != "rotations"},
+                      "rotations": ids["rotations"]}, cache="never_store"),
+        ]
+
+    def preview_pose(self, layer: str, face: int, angle: float,
+                     view_rotation: np.ndarray | None = None, frame: int = 0) -> np.ndarray:
+        """Rotate the stiff part of a face and re-solve one frame, without changing the result.
+
+        The part (of ``layer``'s partition) turns by ``angle`` about the view
+        axis (the world's z axis when no view is given), the flexible faces
+        around it by their blending weight (the pose node, Eq. 6's R), and
+        the frame is solved by a one-frame transfer that reuses the result's
+        factorization. Repeated calls for the same part recompute only the
+        pose and the one-frame transfer.
+
+        Parameters
+        ----------
+        layer : one of :attr:`layers`; its partition gives the parts
+        face : int, a target face of the part to turn
+        angle : float, degrees, counter-clockwise as the viewer sees it
+        view_rotation : (3, 3) float array, optional; view-to-world, columns the
+            view's right, up and towards-the-viewer axes (:meth:`View.pose_view`)
+        frame : int, the frame to solve
+
+        Returns
+        -------
+        (n, 3) float64 array, the frame's vertices.
+
+        Raises
+        ------
+        ValueError
+            an unknown layer, a face out of range or on a flexible face, a bad
+            angle, view or frame, or a failed solve.
+        """
+        with self.lock:
+            chain = self.chain(layer, "partition", "blend_system")
+            face = whole_number(face, "face", 0, len(self.target_mesh().faces))
+            frame = whole_number(frame, "frame", 0, self.animation().n_frames)
+            angle = finite_number(angle, "angle")
+            view = None if view_rotation is None else view_matrix(view_rotation)
+            parts = self.value(str(chain.partition)).parts
+            if parts[face] < 0:
+                raise ValueError(f"face {face} is flexible in {layer!r}'s partition; "
+                                 "pick a face of a stiff part")
+            part_faces = np.flatnonzero(parts == parts[face])
+            for spec in self._pose_specs(chain, part_faces, angle, view, frame):
+                self.graph.nodes[spec.id] = spec
+            frame_node = f"{TRANSIENT_PREFIX}pose_frame"
+            start = time.perf_counter()
+            result = self.session.run([frame_node])
+            if result.failures:
+                raise ValueError(f"the pose could not be solved: {result.failures[0]}")
+            self.pose_faces = part_faces
+            self.last_preview = (result, time.perf_counter() - start)
+            return result[frame_node].frames[0]
+
+    def commit_pose(self, layer: str, face: int, angle: float,
+                    view_rotation: np.ndarray | None = None, frame: int = 0) -> Edit:
+        """Make a pose edit part of the result: the preview's nodes (all but the one-frame
+        transfer) join the graph under the layer's name, and their rotations feed the
+        result's transfer, applied to every frame, after the poses committed before.
+
+        Arguments as :meth:`preview_pose`. Returns the edit; its ``node_id`` is the
+        new pose node, ``faces`` the part turned.
+        """
+        with self.lock:
+            self.preview_pose(layer, face, angle, view_rotation, frame)
+            chain = self.chain(layer)
+            stem = unused_name(self.graph, f"{chain.layer_node or layer}_pose",
+                               ("part", "selection", "weights"))
+            names = {f"{TRANSIENT_PREFIX}pose_{role}": f"{stem}_{role}" for role in POSE_ROLES}
+            names[f"{TRANSIENT_PREFIX}pose_rotations"] = stem
+            faces = self.pose_faces
+
+            def apply() -> None:
+                self.discard_pose(keep_roles=("part", "selection", "weights", "rotations"))
+                committed = renamed(self.graph.nodes, names)
+                moved = [committed.pop(names[f"{TRANSIENT_PREFIX}pose_{role}"])
+                         for role in ("part", "selection", "weights", "rotations")]
+                self.graph.nodes = inserted_before(committed, self.result_node, moved)
+                self.graph.nodes[self.result_node].inputs["rotations"] = stem
+
+            return self._edit(stem, apply, {"rotations": stem, "angle": angle}, faces)
+
+    def discard_pose(self, keep_roles: Sequence[str] = ()) -> None:
+        """Drop the pose preview's nodes (those of ``keep_roles`` stay)."""
+        with self.lock:
+            keep = {f"{TRANSIENT_PREFIX}pose_{role}" for role in keep_roles}
+            self.graph.nodes = {k: s for k, s in self.graph.nodes.items()
+                                if not k.startswith(TRANSIENT_PREFIX) or k in keep}
+
+    # -- files ------------------------------------------------------------------------
+    def saved_graph(self) -> Graph:
+        """The graph as it is saved: without the pose preview's nodes."""
+        graph = Graph(self.graph.base_dir)
+        graph.nodes = {k: s for k, s in self.graph.nodes.items()
+                       if not k.startswith(TRANSIENT_PREFIX)}
+        return graph
+
+    def save(self, name: str) -> Path:
+        """Write the graph, edits included, as ``name`` inside the graph's folder.
+
+        Raises
+        ------
+        ValueError
+            the name is outside the folder or not a ``.json`` name.
+        """
+        path = inside_folder(Path(self.graph.base_dir), name)
+        with self.lock:
+            save_graph(self.saved_graph(), path)
+        return path
+
+    def export(self, name: str) -> Edit:
+        """Write the result animation as ``name`` (.glb, .npz or .pc2) inside the graph's
+        folder, through a ``save_animation`` node that is in the graph for this run only.
+
+        Returns the edit: ``node_id`` is the path written, ``result`` the run that wrote it.
+
+        Raises
+        ------
+        ValueError
+            the name is outside the folder or of another format, or writing failed.
+        """
+        path = inside_folder(Path(self.graph.base_dir), name, EXPORT_SUFFIXES)
+        node = f"{TRANSIENT_PREFIX}export"
+        with self.lock:
+            self.graph.nodes[node] = NodeSpec(node, "save_animation", {"path": str(path)},
+                                              {"animation": self.result_ref}, cache="always")
+            start = time.perf_counter()
+            try:
+                result = self.session.run([node])
+            finally:
+                del self.graph.nodes[node]
+            if result.failures:
+                raise ValueError(f"export failed: {result.failures[0]}")
+            return Edit(str(path), {"path": str(path)}, result, time.perf_counter() - start)

@@ -1,0 +1,87 @@
+"""Colouring meshes by face: labels per face, a colour per label, one sub-mesh per label.
+
+viser's simple meshes take one colour each, so a coloured mesh is drawn as
+one sub-mesh per label. Each sub-mesh carries only the vertices its faces
+use (:func:`compact`), so that playing an animation sends each vertex about
+once a frame however many colours there are.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+# Tab10-like colours: distinct on a grey mesh and in the order layers are listed.
+PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+           (140, 86, 75), (227, 119, 194), (188, 189, 34), (23, 190, 207)]
+BASE_COLOUR = (190, 190, 190)
+HEAT_BINS = 8
+# What the target can be coloured by: each layer's scribble in its colour, the
+# chosen layer's selection, blending weights, target flexibility (the partition's
+# indicator) and stiff parts; or nothing.
+OVERLAYS = ("scribbles", "selection", "weights", "indicator", "partitions", "none")
+HEAT_OVERLAYS = ("weights", "indicator")
+
+
+def layer_labels(n_faces: int, masks: Sequence[np.ndarray]) -> np.ndarray:
+    """A layer index per face, -1 where no mask marks it; later layers win overlaps,
+    as later layers are blended over earlier ones."""
+    labels = np.full(n_faces, -1, dtype=np.int64)
+    for index, mask in enumerate(masks):
+        labels[np.asarray(mask, dtype=bool)] = index
+    return labels
+
+
+def heat_labels(values: np.ndarray, bins: int = HEAT_BINS) -> np.ndarray:
+    """Values in [0, 1] quantized to ``bins`` labels 0..bins-1 (the view colours by label)."""
+    clipped = np.clip(np.nan_to_num(np.asarray(values, dtype=np.float64)), 0.0, 1.0)
+    return np.minimum((clipped * bins).astype(np.int64), bins - 1)
+
+
+
+def part_labels(parts: np.ndarray) -> np.ndarray:
+    """A palette index per face from its stiff part (-1, flexible, stays -1).
+
+    Parts share the palette's colours in turn: a partition has far more parts
+    than there are colours that tell apart, and neighbouring parts are rarely
+    numbered a palette's length apart.
+    """
+    parts = np.asarray(parts, dtype=np.int64)
+    return np.where(parts >= 0, parts % len(PALETTE), -1)
+
+
+def heat_colour(label: int, bins: int = HEAT_BINS) -> tuple[int, int, int]:
+    """Blue (0) to red (1), the colours of the render nodes' heat maps."""
+    x = (label + 0.5) / bins
+    return int(255 * x), int(80 * (1 - abs(2 * x - 1))), int(255 * (1 - x))
+
+
+def label_colour(overlay: str, label: int) -> tuple[int, int, int]:
+    """The colour a label of an overlay is drawn in; -1 is the plain mesh."""
+    if label < 0:
+        return BASE_COLOUR
+    if overlay in HEAT_OVERLAYS:
+        return heat_colour(label)
+    return PALETTE[label % len(PALETTE)]
+
+
+def face_groups(labels: np.ndarray) -> dict[int, np.ndarray]:
+    """Face ids per label, labels in increasing order."""
+    return {int(label): np.flatnonzero(labels == label) for label in np.unique(labels)}
+
+
+def compact(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The vertices some faces use and the faces renumbered over them.
+
+    Parameters
+    ----------
+    faces : (k, 3) int array, into a mesh's vertices
+
+    Returns
+    -------
+    used : (u,) int64 array, sorted vertex ids of the mesh
+    local : (k, 3) int64 array, faces as indices into ``used``
+    """
+    used, inverse = np.unique(np.asarray(faces, dtype=np.int64), return_inverse=True)
+    return used, inverse.reshape(-1, 3)
