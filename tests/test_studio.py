@@ -19,17 +19,26 @@ from animsynth.runtime.cli import build_parser, load_plugins
 from animsynth.runtime.session import Session
 from animsynth.runtime.studio import (
     StudioModel,
+    View,
     brush_faces,
+    compact,
     face_centroids,
     face_groups,
     heat_labels,
     inside_folder,
+    label_colour,
+    layer_frame,
     layer_labels,
+    nearest_corner,
     painted,
+    part_labels,
     pick_face,
+    quaternion_matrix,
+    rectangle_faces,
     result_ref,
     scribble_changes,
     scribble_nodes,
+    stroke_faces,
 )
 
 MONSTER = Path(__file__).resolve().parents[1] / "graphs" / "monster.json"
@@ -104,6 +113,75 @@ def test_layers_colour_their_faces_later_ones_on_top():
     assert {k: list(v) for k, v in groups.items()} == {-1: [3, 4], 0: [0], 1: [1, 2]}
     np.testing.assert_array_equal(heat_labels(np.array([0.0, 0.5, 1.0, np.nan, 2.0]), 4),
                                   [0, 2, 3, 0, 3])
+
+
+def looking_down(height: float = 10.0) -> View:
+    """A camera above the grid's centre looking straight down (-z), x to the right,
+    world +y up the screen (OpenCV frame: camera y is world -y)."""
+    return View(np.array([2.0, 2.0, height]), np.diag([1.0, -1.0, -1.0]), np.radians(40), 1.0)
+
+
+def test_a_rectangle_takes_the_front_facing_faces_whose_centroids_fall_inside():
+    vertices, faces = grid()
+    view = looking_down()
+    (low, high), _ = view.project(np.array([[1.0, 3.0, 0.0], [3.0, 1.0, 0.0]]))
+    taken = rectangle_faces(vertices, faces, view, high, low)  # corners in either order
+    centroids = face_centroids(vertices, faces)
+    inside = np.all((centroids[:, :2] >= 1) & (centroids[:, :2] <= 3), axis=1)
+    np.testing.assert_array_equal(taken, np.flatnonzero(inside))
+    assert len(taken) == 8  # the four unit squares of [1, 3] x [1, 3], two triangles each
+    # From below the same faces turn their backs to the camera: none is taken.
+    below = View(np.array([2.0, 2.0, -10.0]), np.diag([1.0, 1.0, 1.0]), np.radians(40), 1.0)
+    (low, high), _ = below.project(np.array([[1.0, 1.0, 0.0], [3.0, 3.0, 0.0]]))
+    assert len(rectangle_faces(vertices, faces, below, low, high)) == 0
+    # Behind the camera nothing projects, even inside the rectangle's screen area.
+    assert len(rectangle_faces(vertices, faces, looking_down(-1.0), [0, 0], [1, 1])) == 0
+
+
+def test_a_view_ray_passes_through_the_point_it_projects():
+    view = View(np.array([0.3, 1.0, 4.0]), quaternion_matrix([0.1, 0.98, 0.05, 0.1]),
+                np.radians(50), 1.6)
+    point = np.array([[0.2, -0.4, 0.5]])
+    screen, depth = view.project(point)
+    origin, direction = view.ray(screen[0])
+    along = origin + depth[0] / (direction @ view.rotation[:, 2]) * direction
+    np.testing.assert_allclose(along, point[0], atol=1e-12)
+    pose_view = view.pose_view()  # right, up, towards the viewer: a rotation too
+    np.testing.assert_allclose(pose_view.T @ pose_view, np.eye(3), atol=1e-12)
+    assert np.linalg.det(pose_view) == pytest.approx(1.0)
+
+
+def test_a_stroke_is_a_dab_where_each_ray_hits_and_the_faces_hit():
+    vertices, faces = grid()
+    centroids = face_centroids(vertices, faces)
+    rays = [(centroids[0] + [0, 0, 1], [0, 0, -1]), (centroids[31] + [0, 0, 1], [0, 0, -1]),
+            ([9, 9, 1], [0, 0, -1])]  # the last misses
+    expected = np.union1d(brush_faces(vertices, faces, centroids[0], 0.8),
+                          brush_faces(vertices, faces, centroids[31], 0.8))
+    np.testing.assert_array_equal(stroke_faces(vertices, faces, rays, 0.8), expected)
+    np.testing.assert_array_equal(stroke_faces(vertices, faces, rays, 1e-6), [0, 31])
+    assert len(stroke_faces(vertices, faces, rays[2:], 0.8)) == 0
+    hit = pick_face(vertices, faces, [0.9, 0.2, 1], [0, 0, -1])
+    assert nearest_corner(vertices, faces, hit) == 5  # the vertex (1, 0, 0)
+
+
+def test_parts_get_palette_labels_and_sub_meshes_carry_only_their_vertices():
+    np.testing.assert_array_equal(part_labels(np.array([-1, 0, 3, 12, -1])), [-1, 0, 3, 3, -1])
+    assert label_colour("partitions", -1) == label_colour("indicator", -1)  # plain grey
+    assert label_colour("indicator", 0)[2] > label_colour("indicator", 0)[0]  # stiff is blue
+    assert label_colour("indicator", 7)[0] > label_colour("indicator", 7)[2]  # flexible is red
+    _, faces = grid(2)
+    used, local = compact(faces[[3, 4]])
+    np.testing.assert_array_equal(used[local], faces[[3, 4]])
+    assert len(used) == len(np.unique(faces[[3, 4]]))
+
+
+@pytest.mark.parametrize("frame, start, speed, wrap, shown", [
+    (0, 0, 1.0, "clamp", 0), (5, 0, 1.0, "clamp", 5), (30, 0, 1.0, "clamp", 9),
+    (3, 5, 1.0, "clamp", 0), (7, 5, 1.0, "clamp", 2), (3, 0, 2.0, "clamp", 6),
+    (3, 0, 0.5, "clamp", 1), (12, 0, 1.0, "loop", 2)])
+def test_a_source_plays_the_frame_its_layer_timing_shows(frame, start, speed, wrap, shown):
+    assert layer_frame(frame, 10, start, speed, wrap) == shown
 
 
 def test_files_stay_inside_the_graph_folder(tmp_path):
@@ -188,6 +266,209 @@ def test_a_saved_graph_loads_with_the_edit(studio):
         studio.save("../escaped.json")
 
 
+def test_malformed_edits_are_rejected_and_leave_the_graph_alone(studio):
+    before = studio.graph.to_json()
+    for layer, radius in (("no_such_layer", 0.1), ("legs_scribble", -1.0),
+                          ("legs_scribble", float("nan")), ("legs_scribble", "big")):
+        with pytest.raises(ValueError):
+            studio.paint(layer, [0, 0, 5], [0, 0, -1], radius)
+    assert studio.paint("legs_scribble", [0, 50, 0], [0, 1, 0], 0.1) is None  # a miss
+    assert studio.graph.to_json() == before
+
+
+def computed(edit) -> set[str]:
+    """The nodes the run after an edit computed."""
+    return {n for n, status in edit.result.statuses.items() if status == "computed"}
+
+
+def largest_part(model: StudioModel, layer: str) -> np.ndarray:
+    """The faces of the largest stiff part of a layer's partition."""
+    parts = model.value(model.chains[layer].partition).parts
+    return np.flatnonzero(parts == np.bincount(parts[parts >= 0]).argmax())
+
+
+def test_paint_faces_marks_exactly_those_faces_and_erase_takes_them_back(studio):
+    part = largest_part(studio, "legs_scribble")
+    unmarked = part[~studio.value("legs_scribble")[part]]
+    edit = studio.paint_faces("legs_scribble", unmarked)
+    assert studio.value("legs_scribble")[part].all()
+    np.testing.assert_array_equal(edit.faces, unmarked)
+    assert computed(edit) <= nx.descendants(studio.graph.dag, "legs_scribble") | {"legs_scribble"}
+    assert studio.paint_faces("legs_scribble", unmarked).result is None  # nothing to change
+    studio.paint_faces("legs_scribble", unmarked, erase=True)
+    assert not studio.value("legs_scribble")[unmarked].any()
+    for bad in ([len(studio.target_mesh().faces)], [-1], [0.5], [[1, 2]], ["3"]):
+        with pytest.raises(ValueError):
+            studio.paint_faces("legs_scribble", np.array(bad))
+
+
+def test_the_indicator_and_partition_overlays_follow_the_layers_partition(studio):
+    partition = studio.value(studio.chains["legs_scribble"].partition)
+    np.testing.assert_array_equal(studio.labels("indicator", "legs_scribble"),
+                                  heat_labels(partition.flexibility))
+    parts = studio.labels("partitions", "legs_scribble")
+    np.testing.assert_array_equal(parts < 0, partition.parts < 0)
+    # Faces of one stiff part share a colour; the flexible ones are plain.
+    part = largest_part(studio, "legs_scribble")
+    assert len(np.unique(parts[part])) == 1 and parts[part][0] >= 0
+    assert (studio.labels("none", "legs_scribble") == -1).all()
+    with pytest.raises(ValueError):
+        studio.labels("sparkles", "legs_scribble")
+
+
+def test_sources_play_with_their_layer_and_show_their_indicator(studio):
+    source = studio.source_animation("wings_scribble")
+    assert source.reference.n_faces == len(studio.source_indicator("wings_scribble"))
+    assert studio.source_frame("wings_scribble", 7) == min(7, source.n_frames - 1)
+    assert set(studio.source_candidates()) >= {"monster", "wings_source", "legs_source"}
+
+
+def test_a_marker_edit_changes_only_the_markers_node_and_what_is_downstream(studio):
+    before = {n: spec.to_json() for n, spec in studio.graph.nodes.items()}
+    frames_before = studio.animation().frames.copy()
+    pairs = studio.markers("wings_scribble")
+    edit = studio.add_marker("wings_scribble", 10, 20)
+    changed = [n for n, spec in studio.graph.nodes.items() if spec.to_json() != before[n]]
+    assert changed == ["wings_markers"] and edit.node_id == "wings_markers"
+    # The creature_markers node became a load_markers node holding the same pairs and the new one.
+    spec = studio.graph.nodes["wings_markers"]
+    assert spec.type == "load_markers" and spec.params["pairs"] == [*pairs.tolist(), [10, 20]]
+    assert "wings_warp" in computed(edit)
+    assert computed(edit) <= nx.descendants(studio.graph.dag, "wings_markers") | {"wings_markers"}
+    assert not np.allclose(studio.animation().frames, frames_before)
+    studio.remove_marker("wings_scribble", len(pairs))
+    np.testing.assert_array_equal(studio.markers("wings_scribble"), pairs)
+    np.testing.assert_array_equal(studio.animation().frames, frames_before)
+    n_source = studio.source_animation("wings_scribble").reference.n_vertices
+    for bad in ((n_source, 0), (0, -1), (1.5, 2), ("1", 2)):
+        with pytest.raises(ValueError):
+            studio.add_marker("wings_scribble", *bad)
+    with pytest.raises(ValueError):
+        studio.remove_marker("wings_scribble", len(pairs))
+
+
+def test_a_new_layer_changes_the_animation_where_it_is_scribbled_and_goes_without_a_trace(studio):
+    before = studio.graph.to_json()
+    frames_before = studio.animation().frames.copy()
+    legs = np.flatnonzero(studio.value("legs_scribble"))
+    edit = studio.add_layer("legs_source", faces=legs.tolist())
+
+    layer = edit.node_id
+    assert studio.layers[-1] == f"{layer}_scribble"
+    assert studio.graph.nodes["animation"].inputs["gradients"] == layer
+    assert studio.graph.nodes[layer].inputs["base"] == "arms"
+    # Only the new nodes and the transfer computed; the new chain's source-side nodes
+    # have the recipes of the legs layer's, so they came from the cache.
+    assert computed(edit) <= set(edit.changes["added"]) | {"animation"}
+    assert "legs_warp" not in computed(edit) and "animation" in computed(edit)
+    mesh = studio.target_mesh()
+    moved = np.linalg.norm(studio.animation().frames - frames_before, axis=2).max(axis=0)
+    scribbled = np.zeros(len(mesh.vertices), dtype=bool)
+    scribbled[mesh.faces[legs]] = True
+    assert moved[scribbled].mean() > 10 * moved[~scribbled].mean() > 0
+
+    retimed = studio.set_layer(f"{layer}_scribble", mode="compound", start=4, speed=2.0)
+    assert studio.layer_settings(f"{layer}_scribble") == {"mode": "compound", "start": 4,
+                                                         "speed": 2.0}
+    assert computed(retimed) <= {layer, "animation"}
+    for bad in ({"start": -1}, {"speed": 0.0}, {"mode": "overlay"}, {"speed": "fast"}):
+        with pytest.raises(ValueError):
+            studio.set_layer(f"{layer}_scribble", **bad)
+
+    studio.remove_layer(f"{layer}_scribble")
+    assert studio.graph.to_json() == before
+    np.testing.assert_array_equal(studio.animation().frames, frames_before)
+    for bad in ({"kind": "dragon"}, "no_such_node", "animation"):
+        with pytest.raises(ValueError):
+            studio.add_layer(bad)
+    with pytest.raises(ValueError):
+        studio.add_layer("legs_source", mode="overlay")
+    assert studio.graph.to_json() == before
+
+
+def test_removing_a_layer_gives_the_graph_and_animation_without_it(tmp_path):
+    load_plugins()
+    shutil.copy(MONSTER, tmp_path / "monster.json")
+    model = StudioModel(Session(load_graph(tmp_path / "monster.json"), cache_dir=False))
+    model.run()
+    edit = model.remove_layer("arms_scribble")
+
+    by_hand = load_graph(tmp_path / "monster.json")
+    by_hand.nodes = {n: s for n, s in by_hand.nodes.items() if not n.startswith("arms")}
+    by_hand.nodes["animation"].inputs["gradients"] = "legs"
+    assert model.graph == by_hand
+    assert sorted(edit.changes["removed"]) == sorted(n for n in load_graph(tmp_path / "monster.json")
+                                                     .nodes if n.startswith("arms"))
+    assert model.layers == ["wings_scribble", "legs_scribble"]
+    expected = Session(by_hand, cache_dir=False).run(["animation"])["animation"]
+    np.testing.assert_allclose(model.animation().frames, expected.frames, atol=1e-12)
+
+
+def test_pose_preview_resolves_one_frame_and_commit_makes_it_the_result(studio):
+    part = largest_part(studio, "legs_scribble")
+    frame = 5
+    shown = studio.animation().frames[frame].copy()
+    first = studio.preview_pose("legs_scribble", int(part[0]), 20.0, frame=frame)
+    view = quaternion_matrix([0.9, 0.1, 0.4, 0.0])
+    studio.preview_pose("legs_scribble", int(part[0]), 25.0, view, frame=frame)
+    again = studio.preview_pose("legs_scribble", int(part[-1]), 30.0, view, frame=frame)
+    # Same part, new angle: only the pose and the one-frame transfer recompute.
+    run, _ = studio.last_preview
+    assert {n for n, s in run.statuses.items() if s == "computed"} == {
+        "studio_pose_rotations", "studio_pose_frame"}
+    assert not np.allclose(first, shown) and not np.allclose(again, first)
+    np.testing.assert_array_equal(studio.animation().frames[frame], shown)  # not yet the result
+
+    edit = studio.commit_pose("legs_scribble", int(part[-1]), 30.0, view, frame=frame)
+    assert edit.node_id == "legs_pose"
+    assert studio.graph.nodes["animation"].inputs["rotations"] == "legs_pose"
+    assert {"legs_pose_part", "legs_pose_selection", "legs_pose_weights"} <= set(studio.graph.nodes)
+    assert not [n for n in studio.graph.nodes if n.startswith("studio_")]
+    np.testing.assert_allclose(studio.animation().frames[frame], again, atol=1e-9)
+    np.testing.assert_array_equal(edit.faces, part)
+    assert studio.layers == ["wings_scribble", "legs_scribble", "arms_scribble"]
+
+
+def test_malformed_pose_edits_are_rejected_and_leave_the_result_alone(studio):
+    before = studio.saved_graph().to_json()
+    flexible = int(np.flatnonzero(studio.value(studio.chains["legs_scribble"].partition).parts < 0)[0])
+    part = largest_part(studio, "legs_scribble")
+    for args in (("legs_scribble", flexible, 10.0), ("nope", int(part[0]), 10.0),
+                 ("legs_scribble", int(part[0]), float("inf")), ("legs_scribble", int(part[0]), "x"),
+                 ("legs_scribble", -1, 10.0), ("legs_scribble", int(part[0]), 10.0, np.eye(3) * 2),
+                 ("legs_scribble", int(part[0]), 10.0, None, 10**6)):
+        with pytest.raises(ValueError):
+            studio.preview_pose(*args)
+    studio.discard_pose()
+    assert studio.saved_graph().to_json() == before == studio.graph.to_json()
+
+
+def test_export_writes_the_result_inside_the_graph_folder_only(studio):
+    edit = studio.export("out/studio.npz")
+    written = read_animation(edit.node_id)
+    np.testing.assert_allclose(written.frames, studio.animation().frames, atol=1e-5)
+    assert Path(edit.node_id).parent == Path(studio.graph.base_dir).resolve() / "out"
+    assert "studio_export" not in studio.graph.nodes
+    for name in ("../escaped.glb", "/tmp/escaped.npz", "out/studio.obj", "graph.json"):
+        with pytest.raises(ValueError):
+            studio.export(name)
+
+
+def test_the_studio_reads_the_bench_scenario():
+    from animsynth.runtime.bench import scenario
+
+    load_plugins()
+    graph, _, _ = scenario("dino", Path("/nonexistent"))
+    model = StudioModel(Session(graph, cache_dir=False))
+    assert model.result_ref == "transfer.animation"  # not the one-frame posed_frame
+    assert model.layers == ["scribble"] and model.mesh_ref == "target.mesh"
+    chain = model.chains["scribble"]
+    assert (chain.layer_node, chain.source, chain.markers, chain.partition) == (
+        "blend", "source", "markers", "partition")
+    with pytest.raises(ValueError):
+        model.remove_layer("scribble")  # the transfer reads it and it has no base
+
+
 def test_a_graph_saved_from_the_studio_runs_to_the_animation_it_showed(studio, tmp_path):
     path = studio.save("shown.json")
     report = tmp_path / "report.json"
@@ -198,16 +479,6 @@ def test_a_graph_saved_from_the_studio_runs_to_the_animation_it_showed(studio, t
     written = read_animation(Path(path).parent / "out" / "monster.npz")
     # The saved file holds float32, as every writer does.
     np.testing.assert_allclose(written.frames, studio.animation().frames, atol=1e-5)
-
-
-def test_malformed_edits_are_rejected_and_leave_the_graph_alone(studio):
-    before = studio.graph.to_json()
-    for layer, radius in (("no_such_layer", 0.1), ("legs_scribble", -1.0),
-                          ("legs_scribble", float("nan")), ("legs_scribble", "big")):
-        with pytest.raises(ValueError):
-            studio.paint(layer, [0, 0, 5], [0, 0, -1], radius)
-    assert studio.paint("legs_scribble", [0, 50, 0], [0, 1, 0], 0.1) is None  # a miss
-    assert studio.graph.to_json() == before
 
 
 # -- in a real browser --------------------------------------------------------------------

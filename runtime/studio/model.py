@@ -267,6 +267,11 @@ class StudioModel:
         """Apply a change to the graph and run; undo it if the graph or the run fails.
 
         ``apply`` is a function of no arguments that changes ``self.graph``.
+
+        Raises
+        ------
+        ValueError
+            the change made the graph invalid (the graph's message) or its run failed.
         """
         before = {k: NodeSpec(s.id, s.type, dict(s.params), dict(s.inputs), s.cache)
                   for k, s in self.graph.nodes.items()}
@@ -279,11 +284,12 @@ class StudioModel:
             result = self.run()
             if result.failures:
                 raise ValueError(f"the edit was undone: {result.failures[0]}")
-        except (GraphError, ValueError):
+        except (GraphError, ValueError) as error:
             self.graph.nodes = before
             self._read_structure()
             self.run()
-            raise
+            # One kind of rejection for callers: the graph's own checks are bad input too.
+            raise ValueError(str(error)) from error
         faces = np.zeros(0, dtype=np.int64) if faces is None else faces
         return Edit(node_id, changes, result, self.last_seconds, faces)
 
@@ -552,7 +558,7 @@ class StudioModel:
 
         Raises
         ------
-        ValueError, GraphError
+        ValueError
             an unknown layer or mode, a start or speed out of the node's range.
         """
         with self.lock:
