@@ -175,11 +175,26 @@ class PolarGradients:
         rotations : (k, j, 4) float64 array, unit quaternions
         stretches : (k, j, 3, 3) float64 array, symmetric
         """
-        matrices = self.matrices[:, faces]
+        uniform = self.is_uniform()
+        # One matrix everywhere (the rest pose): decompose it once and broadcast.
+        picked = (slice(0, 1), slice(0, 1)) if uniform else (slice(None), faces)
+        matrices = self.matrices[picked]
         if self.rotations is None:
-            return polar_decomposition(matrices)
-        rotations = self.rotations[:, faces]
-        return rotations, polar_stretches(matrices, rotations)
+            rotations, stretches = polar_decomposition(matrices)
+        else:
+            rotations = self.rotations[picked]
+            stretches = polar_stretches(matrices, rotations)
+        if uniform:
+            shape = (self.n_frames, len(faces))
+            return (np.broadcast_to(rotations, shape + (4,)),
+                    np.broadcast_to(stretches, shape + (3, 3)))
+        return rotations, stretches
+
+    def is_uniform(self) -> bool:
+        """Whether every face in every frame holds one matrix, as a broadcast view does
+        (:meth:`identity`); an array that merely holds equal values is not detected."""
+        return self.matrices.strides[:2] == (0, 0) and (
+            self.rotations is None or self.rotations.strides[:2] == (0, 0))
 
     def take_faces(self, indices: np.ndarray) -> PolarGradients:
         """The faces at ``indices`` ((j,) int array), in that order, every frame."""

@@ -37,6 +37,17 @@ def _interpolated(start_rotations: np.ndarray, start_stretches: np.ndarray,
     return matrices_from_quaternions(rotations) @ stretches
 
 
+def _output_matrices(base: PolarGradients) -> np.ndarray:
+    """A writable C-ordered copy of the base's matrices, to be overwritten where a layer applies.
+
+    The order is asked for because the base may be the rest pose's broadcast
+    identity, whose plain copy keeps a layout that is not C-contiguous; such
+    an array is copied again by everything that reads it flat (hashing, the
+    transfer), 0.3 s a scribble change at Elephant size.
+    """
+    return np.array(base.matrices, order="C")
+
+
 def _check_weights(weights: np.ndarray, n_faces: int) -> np.ndarray:
     weights = np.asarray(weights, dtype=np.float64)
     if weights.shape != (n_faces,):
@@ -87,7 +98,7 @@ def blend_gradients(
     weights = _check_weights(weights, base.n_faces)
     full = np.flatnonzero(weights == 1)
     mixed = np.flatnonzero((weights > 0) & (weights < 1))
-    matrices = np.array(base.matrices)
+    matrices = _output_matrices(base)
     matrices[:, full] = layer.matrices[:, full]
     if len(mixed):
         matrices[:, mixed] = _interpolated(*base.polar_at(mixed), *layer.polar_at(mixed),
@@ -126,7 +137,7 @@ def compound_gradients(
     weights = _check_weights(weights, layer.n_faces)
     full = np.flatnonzero(weights == 1)
     mixed = np.flatnonzero((weights > 0) & (weights < 1))
-    matrices = np.array(base.matrices)
+    matrices = _output_matrices(base)
     matrices[:, full] = base.matrices[:, full] @ layer.matrices[:, full]
     if len(mixed):
         rest = PolarGradients.identity(base.n_frames, len(mixed))
@@ -259,7 +270,7 @@ def apply_layer(base: PolarGradients | None, layer: PolarGradients, weights: np.
     if active.all():
         return combine(base, timed, weights)
     shown = np.flatnonzero(active)
-    matrices = np.array(base.matrices)
+    matrices = _output_matrices(base)
     matrices[shown] = combine(base.take_frames(shown), timed, weights).matrices
     return PolarGradients(matrices)
 

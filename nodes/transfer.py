@@ -202,7 +202,7 @@ class DeformationTransfer:
         self.anchors = anchors
         self.n_faces = len(faces)
         self._free = free
-        self._rhs_operator = weighted_transpose[free]
+        self._rhs_operator = _frame_layout(weighted_transpose[free], len(faces))
         self._anchor_coupling = laplacian[free][:, anchors].tocsr()
         system = laplacian[free][:, free].tocsc()
         self._factor = CholeskySolverD(
@@ -251,14 +251,12 @@ class DeformationTransfer:
             raise InvalidInput("transfer: gradients or anchor positions contain NaN or Inf")
 
         # Column 3 j + c of the right-hand sides is coordinate c of frame j, so
-        # that all frames are one batch for the factor. Row 3 f + i of a
-        # frame's targets is column i of M_f; they are stacked one frame at a
-        # time because the transposed copy of all frames at once is as large
-        # as the gradients and slower to make.
+        # that all frames are one batch for the factor. The operator reads a
+        # frame's matrices as they are stored, so no frame is copied.
         free = len(self._free)
         rhs = np.empty((free, k, 3))
         for j, frame in enumerate(gradients):
-            rhs[:, j] = self._rhs_operator @ frame.transpose(0, 2, 1).reshape(-1, 3)
+            rhs[:, j] = (self._rhs_operator @ frame.reshape(-1)).reshape(free, 3)
         anchored = anchor_positions.transpose(1, 0, 2).reshape(a, 3 * k)
         rhs = rhs.reshape(free, 3 * k) - self._anchor_coupling @ anchored
         solution = np.zeros_like(rhs)
@@ -268,6 +266,31 @@ class DeformationTransfer:
         frames[:, self._free] = solution.reshape(free, k, 3).transpose(1, 0, 2)
         frames[:, self.anchors] = anchor_positions
         return frames
+
+
+def _frame_layout(operator: sp.csr_matrix, n_faces: int) -> sp.csr_matrix:
+    """G^T W rearranged to read the gradients' (m, 3, 3) storage order directly.
+
+    ``operator`` maps stacked N_f^T (row 3 f + i, column c holding N_f[c, i])
+    to the right-hand side of coordinate c. The result maps the flat frame,
+    entry 9 f + 3 c + i = M_f[c, i], to all three coordinates at once, row
+    3 r + c for unknown r: the same products without a transposed copy.
+
+    Parameters
+    ----------
+    operator : (r, 3 m) sparse matrix
+    n_faces : int, m
+
+    Returns
+    -------
+    (3 r, 9 m) scipy.sparse.csr_matrix
+    """
+    entries = operator.tocoo()
+    face, column = np.divmod(entries.col, 3)
+    rows = np.concatenate([3 * entries.row + c for c in range(3)])
+    cols = np.concatenate([9 * face + 3 * c + column for c in range(3)])
+    return sp.csr_matrix((np.tile(entries.data, 3), (rows, cols)),
+                         shape=(3 * operator.shape[0], 9 * n_faces))
 
 
 def _check_anchors(anchors: np.ndarray, n_vertices: int, usable_faces: np.ndarray) -> None:
@@ -329,9 +352,13 @@ class Transfer(Node):
         if chosen.size == 0 or chosen.min() < 0 or chosen.max() >= gradients.n_frames:
             raise InvalidInput(f"frames {frames} are not among the {gradients.n_frames} frames "
                                "of the gradients")
+        every_frame = frames is None
         solved = []
         for first in range(0, len(chosen), FRAMES_PER_BATCH):
-            batch = gradients.matrices[chosen[first:first + FRAMES_PER_BATCH]]
+            # A run of all frames is sliced, not indexed: a view, where a copy
+            # of the batch would cost as much memory traffic as solving it.
+            batch = (gradients.matrices[first:first + FRAMES_PER_BATCH] if every_frame
+                     else gradients.matrices[chosen[first:first + FRAMES_PER_BATCH]])
             if rotations is not None:
                 batch = posed_gradients(batch, rotations)
             solved.append(system.solve(batch))

@@ -57,6 +57,24 @@ class Entry:
         return True
 
 
+# What losing any entry costs beyond its own compute time: making it again may
+# first mean making its inputs again (a mesh evicted for 1 MB can cost a 50 MB
+# animation's reload). Counting it keeps small values that are read at every
+# edit, whose loss would cascade, ahead of large stale ones.
+RECOMPUTE_OVERHEAD_S = 0.05
+
+
+@dataclass
+class _Held:
+    """A memory cache entry with its size in bytes and what losing it would cost."""
+
+    entry: Entry
+    size: int
+    cost_per_byte: float
+    priority: float = 0.0
+    last_use: int = 0
+
+
 def value_nbytes(value: Any, depth: int = 0) -> int:
     """Rough memory footprint of a value: array bytes plus a small overhead per object."""
     if isinstance(value, np.ndarray):
@@ -82,7 +100,15 @@ def value_nbytes(value: Any, depth: int = 0) -> int:
 
 
 class MemoryCache:
-    """Least-recently-used entries, their values evicted when they exceed ``max_bytes``.
+    """Entries held in memory up to ``max_bytes``, the cheapest to lose evicted first.
+
+    Which values to drop is decided by GreedyDual-Size (Cao and Irani, 1997):
+    an entry's priority is the cache's clock plus the seconds it took to make
+    per byte it holds, renewed on every use, and the entry of lowest priority
+    is evicted, the clock moving up to its priority. So a factorization (a
+    third of a second for 30 MB) outlives a stale 300 MB blend made in the
+    same time, and among equally costly values the least recently used go
+    first (ties are broken by last use).
 
     Evicting drops an entry's values but keeps its output hashes (a few
     hundred bytes), up to ``max_hashes`` of them: the hashes are all a cached
@@ -94,48 +120,52 @@ class MemoryCache:
     def __init__(self, max_bytes: int = 1 << 30, max_hashes: int = 100_000) -> None:
         self.max_bytes = max_bytes
         self.max_hashes = max_hashes
-        self._entries: OrderedDict[str, tuple[Entry, int]] = OrderedDict()
+        self._entries: dict[str, _Held] = {}
         self._hashes: OrderedDict[str, Entry] = OrderedDict()
+        self._clock = 0.0
+        self._uses = 0
         self.nbytes = 0
 
     def get(self, key: str) -> Entry | None:
-        """The entry (values included, when still held), marked as recently used."""
-        item = self._entries.get(key)
-        if item is not None:
-            self._entries.move_to_end(key)
-            return item[0]
+        """The entry (values included, when still held), its priority renewed."""
+        held = self._entries.get(key)
+        if held is not None:
+            self._renew(held)
+            return held.entry
         stub = self._hashes.get(key)
         if stub is not None:
             self._hashes.move_to_end(key)
         return stub
 
-    def put(self, key: str, entry: Entry) -> None:
+    def put(self, key: str, entry: Entry, seconds: float = 0.0) -> None:
+        """Hold ``entry``, which took ``seconds`` to compute (or load), evicting as needed."""
         self.discard(key)
         size = value_nbytes(entry.values)
-        self._entries[key] = (entry, size)
+        held = _Held(entry, size, (seconds + RECOMPUTE_OVERHEAD_S) / max(size, 1))
+        self._renew(held)
+        self._entries[key] = held
         self.nbytes += size
-        if self.nbytes <= self.max_bytes:
-            return
-        # Least recently used first, but large values before small ones: a small
-        # value (a mesh, a selection) frees little and is often read again.
-        large = [k for k, (_, n) in self._entries.items() if n > self.max_bytes // 64]
-        for old_key in large + list(self._entries):
-            if self.nbytes <= self.max_bytes or old_key == key:
-                break
-            if old_key in self._entries:
-                self._evict(old_key)
+        while self.nbytes > self.max_bytes and len(self._entries) > 1:
+            victim = min((k for k in self._entries if k != key),
+                         key=lambda k: (self._entries[k].priority, self._entries[k].last_use))
+            self._clock = self._entries[victim].priority
+            self._evict(victim)
+
+    def _renew(self, held: _Held) -> None:
+        self._uses += 1
+        held.priority, held.last_use = self._clock + held.cost_per_byte, self._uses
 
     def _evict(self, key: str) -> None:
-        entry, size = self._entries.pop(key)
-        self.nbytes -= size
-        self._hashes[key] = Entry(entry.hashes, {}, entry.files)
+        held = self._entries.pop(key)
+        self.nbytes -= held.size
+        self._hashes[key] = Entry(held.entry.hashes, {}, held.entry.files)
         if len(self._hashes) > self.max_hashes:
             self._hashes.popitem(last=False)
 
     def discard(self, key: str) -> None:
-        item = self._entries.pop(key, None)
-        if item is not None:
-            self.nbytes -= item[1]
+        held = self._entries.pop(key, None)
+        if held is not None:
+            self.nbytes -= held.size
         self._hashes.pop(key, None)
 
     def __contains__(self, key: str) -> bool:

@@ -194,9 +194,11 @@ class Execution:
             self.values[node_id] = entry.values
             return entry.values[port]
         if self.disk is not None:
+            start = time.perf_counter()
             stored = self.disk.load_values(key)
             if stored is not None and port in stored:
-                self.memory.put(key, Entry(self.states[node_id].hashes, stored))
+                self.memory.put(key, Entry(self.states[node_id].hashes, stored),
+                                seconds=time.perf_counter() - start)
                 self.values[node_id] = stored
                 return stored[port]
         self._compute(node_id, reason="its cached outputs are not kept (memory-only, or evicted)")
@@ -231,7 +233,7 @@ class Execution:
         except Exception as error:  # noqa: BLE001 - every failure is reported on its node
             self._fail(node_id, error, start)
         entry = Entry(hashes, outputs, self._written_files(node_type, state.recipe))
-        self.memory.put(state.recipe.key, entry)
+        self.memory.put(state.recipe.key, entry, seconds=time.perf_counter() - start)
         if self.disk is not None and cache_policy(spec, node_type) == "default":
             self._store(node_type, state.recipe.key, entry)
         state.hashes = hashes

@@ -33,6 +33,7 @@ from animsynth.runtime import scheduler
 from animsynth.runtime.cache import DiskCache, MemoryCache, open_disk_cache
 from animsynth.runtime.events import Callback, RunRecorder
 from animsynth.runtime.executor import Execution, NodeState, cache_policy, recipe_of
+from animsynth.runtime.memory import prefer_small_pages
 
 
 def default_cache_dir() -> Path:
@@ -90,6 +91,7 @@ class Session:
     def __init__(self, graph: Graph, cache_dir: str | Path | None | bool = None,
                  memory_bytes: int = 1 << 30, disk_bytes: int = 10 << 30,
                  callbacks: Iterable[Callback] = (), name: str | None = None) -> None:
+        prefer_small_pages()
         self.graph = graph
         self.memory = MemoryCache(memory_bytes)
         if cache_dir is False:

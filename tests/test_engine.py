@@ -360,3 +360,41 @@ def test_plan_names_the_changed_input(tmp_path):
     session.graph.nodes["s"].inputs["b"] = "a"  # rewire: same recipe params, other input
     plan = {i.node_id: i for i in session.plan()}
     assert plan["s"].reason == "input b changed"
+
+
+def test_memory_cache_evicts_what_is_cheapest_to_make_again_per_byte():
+    from animsynth.runtime.cache import Entry, MemoryCache
+
+    def entry(nbytes: int) -> Entry:
+        return Entry({"out": "h"}, {"out": np.zeros(nbytes // 8)})
+
+    cache = MemoryCache(max_bytes=3_000_000)
+    cache.put("factorization", entry(1_000_000), seconds=0.4)  # costly per byte
+    cache.put("stale_blend", entry(1_000_000), seconds=0.001)
+    cache.put("new_blend", entry(1_500_000), seconds=0.001)
+    assert "factorization" in cache and "new_blend" in cache and "stale_blend" not in cache
+    # The evicted entry keeps its hashes; its values are gone.
+    assert cache.get("stale_blend").hashes == {"out": "h"} and not cache.get("stale_blend").values
+    assert cache.nbytes <= cache.max_bytes
+
+    # Among entries equally costly per byte, the least recently used goes first.
+    cache = MemoryCache(max_bytes=2_500_000)
+    cache.put("a", entry(1_000_000), seconds=0.1)
+    cache.put("b", entry(1_000_000), seconds=0.1)
+    cache.get("a")
+    cache.put("c", entry(1_000_000), seconds=0.1)
+    assert "a" in cache and "c" in cache and "b" not in cache
+
+    # A value larger than the whole budget is still held, alone, until the next one.
+    cache = MemoryCache(max_bytes=1_000)
+    cache.put("huge", entry(8_000), seconds=1.0)
+    assert "huge" in cache and len(cache) == 1
+
+
+def test_the_engine_asks_numpy_for_ordinary_pages_unless_the_user_chose(monkeypatch):
+    from animsynth.runtime.memory import prefer_small_pages
+
+    monkeypatch.setenv("NUMPY_MADVISE_HUGEPAGE", "1")
+    assert prefer_small_pages() is False
+    monkeypatch.delenv("NUMPY_MADVISE_HUGEPAGE")
+    assert prefer_small_pages() is True

@@ -116,3 +116,16 @@ def test_polar_factors_are_derived_where_they_were_not_stored():
         assert np.allclose(np.abs(np.einsum("...i,...i", q_a, q_b)), 1.0)
         assert np.allclose(s_a, s_b, atol=1e-12)
         assert np.allclose(matrices_from_quaternions(q_a) @ s_a, stored.matrices[:, faces])
+
+
+def test_layers_over_the_broadcast_rest_pose_match_an_explicit_identity_base():
+    layer = random_polar(3, 6, seed=9)
+    weights = np.array([0.0, 1.0, 0.5, 0.25, 1.0, 0.75])
+    rest = PolarGradients.identity(3, 6)
+    explicit = PolarGradients.from_matrices(np.array(rest.matrices, order="C"))
+    assert rest.is_uniform() and not explicit.is_uniform()
+    for combine in (blend_gradients, compound_gradients):
+        fast, plain = combine(rest, layer, weights), combine(explicit, layer, weights)
+        np.testing.assert_allclose(fast.matrices, plain.matrices, atol=1e-14)
+        # C order: the transfer and the hashing read the result flat without a copy.
+        assert fast.matrices.flags.c_contiguous
