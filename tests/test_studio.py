@@ -35,6 +35,7 @@ from animsynth.runtime.studio import (
     pick_face,
     quaternion_matrix,
     rectangle_faces,
+    relative,
     result_ref,
     scribble_changes,
     scribble_nodes,
@@ -43,6 +44,7 @@ from animsynth.runtime.studio import (
 
 MONSTER = Path(__file__).resolve().parents[1] / "graphs" / "monster.json"
 CHROMIUM = Path("/usr/bin/chromium")
+DOCS = Path(__file__).resolve().parents[1] / "docs"  # the README's studio pictures
 
 
 def grid(n: int = 4) -> tuple[np.ndarray, np.ndarray]:
@@ -167,6 +169,9 @@ def test_a_stroke_is_a_dab_where_each_ray_hits_and_the_faces_hit():
 
 def test_parts_get_palette_labels_and_sub_meshes_carry_only_their_vertices():
     np.testing.assert_array_equal(part_labels(np.array([-1, 0, 3, 12, -1])), [-1, 0, 3, 3, -1])
+    np.testing.assert_allclose(relative(np.array([0.0, 0.05, 0.2]), 100.0), [0, 0.25, 1])
+    np.testing.assert_allclose(relative(np.arange(101.0)), np.minimum(np.arange(101) / 95, 1))
+    np.testing.assert_array_equal(relative(np.zeros(3)), np.zeros(3))
     assert label_colour("partitions", -1) == label_colour("indicator", -1)  # plain grey
     assert label_colour("indicator", 0)[2] > label_colour("indicator", 0)[0]  # stiff is blue
     assert label_colour("indicator", 7)[0] > label_colour("indicator", 7)[2]  # flexible is red
@@ -305,7 +310,7 @@ def test_paint_faces_marks_exactly_those_faces_and_erase_takes_them_back(studio)
 def test_the_indicator_and_partition_overlays_follow_the_layers_partition(studio):
     partition = studio.value(studio.chains["legs_scribble"].partition)
     np.testing.assert_array_equal(studio.labels("indicator", "legs_scribble"),
-                                  heat_labels(partition.flexibility))
+                                  heat_labels(relative(partition.flexibility)))
     parts = studio.labels("partitions", "legs_scribble")
     np.testing.assert_array_equal(parts < 0, partition.parts < 0)
     # Faces of one stiff part share a colour; the flexible ones are plain.
@@ -569,5 +574,28 @@ def test_painting_in_the_browser_recomputes_downstream_and_replays(browser_page,
                   for shot in (shot_before, shot_after)]
         assert pixels[1].std() > 5, "the canvas is blank"
         assert np.abs(pixels[1] - pixels[0]).max() > 50, "the picture did not change"
+
+        # A drag along the front left leg paints the legs layer: one stroke, one run.
+        app.layer.value, app.tool.value, app.radius.value = "legs_scribble", "paint", 0.12
+        legs_before = model.graph.nodes["legs_scribble"].to_json()
+        path = [to_pixels(camera, np.array([0.42, y, 0.32])) for y in np.linspace(0.25, 0.9, 8)]
+        page.mouse.move(*path[0])
+        page.mouse.down()
+        for point in path[1:]:
+            page.mouse.move(*point, steps=3)
+            page.wait_for_timeout(50)  # viser reports drag moves about 20 times a second
+        page.mouse.up()
+        assert wait_for(lambda: "painted" in app.status.content), "the drag did not paint"
+        assert model.graph.nodes["legs_scribble"].to_json() != legs_before
+        computed = {n for n, s in model.last.statuses.items() if s == "computed"}
+        assert computed <= nx.descendants(model.graph.dag, "legs_scribble") | {"legs_scribble"}
+
+        # The README's pictures: the scribbles with the result, then the partition overlay.
+        page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
+        page.wait_for_timeout(1000)
+        page.screenshot(path=str(DOCS / "studio-scribbles.png"))
+        app.overlay.value = "partitions"
+        page.wait_for_timeout(1000)
+        page.screenshot(path=str(DOCS / "studio-partitions.png"))
     finally:
         app.stop()

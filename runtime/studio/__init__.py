@@ -51,6 +51,7 @@ from animsynth.runtime.studio.overlays import (
     label_colour,
     layer_labels,
     part_labels,
+    relative,
 )
 from animsynth.runtime.studio.picking import (
     View,
@@ -67,6 +68,6 @@ __all__ = [
     "StudioApp", "serve", "LayerChain", "layer_chain", "private_nodes", "result_ref", "rewired",
     "scribble_nodes", "Edit", "StudioModel", "describe_run", "inside_folder", "layer_frame",
     "painted", "scribble_changes", "OVERLAYS", "compact", "face_groups", "heat_labels",
-    "label_colour", "layer_labels", "part_labels", "View", "brush_faces", "face_centroids",
+    "label_colour", "layer_labels", "part_labels", "relative", "View", "brush_faces", "face_centroids",
     "nearest_corner", "pick_face", "quaternion_matrix", "rectangle_faces", "stroke_faces",
 ]

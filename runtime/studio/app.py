@@ -35,6 +35,7 @@ from animsynth.runtime.studio.overlays import (
     face_groups,
     heat_labels,
     label_colour,
+    relative,
 )
 from animsynth.runtime.studio.picking import View, nearest_corner, pick_face, quaternion_matrix
 
@@ -99,6 +100,8 @@ class StudioApp:
         self.frame = 0
         self.stroke: list[tuple[np.ndarray, np.ndarray]] = []
         self.pending_source_vertex: int | None = None
+        # (layer, source vertex per marker, point cloud) of the markers shown on a source.
+        self.source_markers: tuple[str, np.ndarray, Any] | None = None
         self.pose_face: int | None = None
         self.stopped = threading.Event()
         mesh = model.target_mesh()
@@ -169,13 +172,17 @@ class StudioApp:
             button.on_click(self._guarded(lambda _, act=action: act()))
 
     def _frame_camera(self, vertices: np.ndarray) -> None:
-        # The creatures and most scanned meshes are y-up; look at the target and result pair.
+        # The creatures and most scanned meshes are y-up; look at the target and result pair
+        # from the front and a little above, the sources' row in view below them.
         self.server.scene.set_up_direction("+y")
-        centre = vertices.mean(axis=0) + self.result_offset / 2
+        low = vertices.min(axis=0) - [0.0, self.source_drop(), 0.0]
+        high = vertices.max(axis=0) + self.result_offset
+        # Aim right of the middle, so that the meshes sit left of the control panel.
+        centre = (low + high) / 2 + [0.12 * (high[0] - low[0]), 0.0, 0.0]
         camera = self.server.initial_camera
         camera.look_at = tuple(centre)
-        camera.position = tuple(centre + np.array([0.0, 0.25, 1.0])
-                                * (self.diagonal + self.result_offset[0]))
+        camera.position = tuple(centre + np.array([0.0, 0.2, 1.0])
+                                * 0.65 * float(np.linalg.norm(high - low)))
 
     def _guarded(self, callback: Callable[[Any], None]) -> Callable[[Any], None]:
         """The callback, with any error shown in the status line instead of ending the server."""
@@ -225,14 +232,25 @@ class StudioApp:
         for _, handle in self.target.groups:
             handle.on_drag("left")(self._on_drag)
 
+    def source_drop(self) -> float:
+        """How far below the target the row of sources is drawn."""
+        return 1.2 * float(np.ptp(self.model.target_mesh().vertices[:, 1])) + 0.1 * self.diagonal
+
     def source_offsets(self) -> dict[str, np.ndarray]:
-        """Where each layer's source is drawn: a row below the target and the result."""
-        mesh = self.model.target_mesh()
-        drop = 1.3 * float(np.ptp(mesh.vertices[:, 1])) + 0.1 * self.diagonal
-        step = max(self.result_offset[0], 1e-3)
-        return {layer: np.array([index * step, -drop, 0.0])
-                for index, layer in enumerate(self.model.layers)
-                if self.model.chains[layer].source is not None}
+        """Where each layer's source is drawn: centred in equal slots of a row under the
+        target and the result."""
+        target = self.model.target_mesh().vertices
+        layers = [layer for layer in self.model.layers if self.model.chains[layer].source]
+        left, right = target[:, 0].min(), target[:, 0].max() + self.result_offset[0]
+        slot = (right - left) / max(len(layers), 1)
+        centre_y = target[:, 1].mean() - self.source_drop()
+        offsets = {}
+        for index, layer in enumerate(layers):
+            rest = self.model.source_animation(layer).reference.vertices
+            middle = (rest.min(axis=0) + rest.max(axis=0)) / 2
+            offsets[layer] = np.array([left + (index + 0.5) * slot, centre_y,
+                                       target[:, 2].mean()]) - middle
+        return offsets
 
     def show_sources(self) -> None:
         """Draw each layer's source, by its indicator when asked (blue stiff, red flexible)."""
@@ -247,7 +265,8 @@ class StudioApp:
             by_indicator = bool(self.source_heat.value) and indicator is not None
             # Plain, a source is drawn in its layer's colour (label = layer index).
             overlay = "indicator" if by_indicator else "scribbles"
-            labels = heat_labels(indicator) if by_indicator else np.full(len(faces), index)
+            labels = heat_labels(relative(indicator)) if by_indicator \
+                else np.full(len(faces), index)
             self.sources[layer] = ColouredMesh(
                 self.server, f"/sources/{layer}", faces, labels,
                 lambda label, overlay=overlay: label_colour(overlay, label),
@@ -259,6 +278,7 @@ class StudioApp:
         chain = self.model.chains[layer]
         if chain.markers is None or chain.source_mesh is None:
             self.marker_list.content = "this layer has no markers node"
+            self.source_markers = None
             return
         pairs = self.model.markers(layer)
         source_mesh = self.model.value(chain.source_mesh)
@@ -266,10 +286,11 @@ class StudioApp:
         self.server.scene.add_point_cloud(
             "/markers/target", self.model.target_mesh().vertices[pairs[:, 1]], MARKER_COLOUR,
             point_size=size, point_shape="circle")
-        self.server.scene.add_point_cloud(
+        # Kept, so that the source's markers move with its frames (see show_frame).
+        self.source_markers = (layer, pairs[:, 0], self.server.scene.add_point_cloud(
             "/markers/source", source_mesh.vertices[pairs[:, 0]], MARKER_COLOUR,
-            point_size=size, point_shape="circle",
-            position=tuple(self.source_offsets().get(layer, np.zeros(3))))
+            point_size=size, point_shape="circle", precision="float32",
+            position=tuple(self.source_offsets().get(layer, np.zeros(3)))))
         listed = ", ".join(f"{i}: {s}->{t}" for i, (s, t) in enumerate(pairs.tolist()))
         self.marker_list.content = f"{len(pairs)} pairs (source->target vertex): {listed}"
 
@@ -287,8 +308,12 @@ class StudioApp:
             self.result_handle.vertices = vertices
         at_rest = self.tool.value == "markers"  # markers are placed on the rest pose
         for layer, source in self.sources.items():
-            frames = self.model.source_animation(layer).frames
-            source.move(frames[0] if at_rest else frames[self.model.source_frame(layer, self.frame)])
+            animation = self.model.source_animation(layer)
+            shown = animation.reference.vertices if at_rest \
+                else animation.frames[self.model.source_frame(layer, self.frame)]
+            source.move(shown)
+            if self.source_markers is not None and self.source_markers[0] == layer:
+                self.source_markers[2].points = shown[self.source_markers[1]].astype(np.float32)
 
     # -- pointer ----------------------------------------------------------------------
     def _on_click(self, event: Any) -> None:

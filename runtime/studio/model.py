@@ -51,7 +51,13 @@ from animsynth.runtime.studio.layers import (
     scribble_nodes,
     unused_name,
 )
-from animsynth.runtime.studio.overlays import OVERLAYS, heat_labels, layer_labels, part_labels
+from animsynth.runtime.studio.overlays import (
+    OVERLAYS,
+    heat_labels,
+    layer_labels,
+    part_labels,
+    relative,
+)
 from animsynth.runtime.studio.picking import View, rectangle_faces, stroke_faces
 
 TRANSIENT_PREFIX = "studio_"
@@ -321,6 +327,9 @@ class StudioModel:
     def labels(self, overlay: str, layer: str) -> np.ndarray:
         """A label per target face for an overlay (see :data:`OVERLAYS`); -1 is uncoloured.
 
+        Heat maps label weights as they are and flexibility relative to its
+        maximum (:func:`~animsynth.runtime.studio.overlays.relative`).
+
         Raises
         ------
         ValueError
@@ -341,7 +350,7 @@ class StudioModel:
         if overlay == "weights":
             return heat_labels(self.value(ref))
         partition = self.value(ref)
-        return heat_labels(partition.flexibility) if overlay == "indicator" \
+        return heat_labels(relative(partition.flexibility)) if overlay == "indicator" \
             else part_labels(partition.parts)
 
     def param(self, node_id: str, name: str) -> Any:

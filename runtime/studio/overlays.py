@@ -40,6 +40,25 @@ def heat_labels(values: np.ndarray, bins: int = HEAT_BINS) -> np.ndarray:
 
 
 
+def relative(values: np.ndarray, percentile: float = 95.0) -> np.ndarray:
+    """Values over their ``percentile``, clipped to 1, so that a heat map spans blue to red
+    whatever their scale: an indicator's flexibility is small on most faces and rarely
+    nears 1, and its few largest values would leave the rest blue. All zeros stay zeros.
+
+    Parameters
+    ----------
+    values : (m,) float array, >= 0
+    percentile : float, the value shown red and above
+
+    Returns
+    -------
+    (m,) float64 array in [0, 1]
+    """
+    values = np.nan_to_num(np.asarray(values, dtype=np.float64))
+    top = float(np.percentile(values, percentile)) if values.size else 0.0
+    return np.minimum(values / top, 1.0) if top > 0 else np.zeros_like(values)
+
+
 def part_labels(parts: np.ndarray) -> np.ndarray:
     """A palette index per face from its stiff part (-1, flexible, stays -1).
 
