@@ -13,6 +13,8 @@ the graph runs cold several times in fresh sessions (the node timings are
 medians over those runs), then, in one long-lived session as an interactive
 tool holds it, the scribble is changed and the pose edited several times;
 the ratio of a cold run to a scribble change is measured in that process.
+Last, the studio's model takes over that session for brush strokes and pose
+drags, the edits the studio makes.
 
 The bench builds graphs from node type ids only, so it imports no geometry.
 """
@@ -142,6 +144,10 @@ def measure(size: str, data: Path, repeats: int) -> dict:
         poses.append(timed_run(session, ["posed_frame"])[0])
     result = session.run(targets=["transfer"])
     mesh, frames = result["transfer"].reference, result["transfer"].n_frames
+    del session, result  # the studio's session below replaces it, as a new studio would
+    # The million-triangle size shows what fits; a second cold run there takes minutes.
+    strokes, drags = (studio_edits(graph, scribbles, MEMORY[size], repeats)
+                      if size != "million" else ([], []))
 
     def node(name: str) -> float:
         return statistics.median(n.get(name, 0.0) for n in nodes)
@@ -157,9 +163,54 @@ def measure(size: str, data: Path, repeats: int) -> dict:
         "interpolate_per_frame_s": node("blend") / frames,
         "cold_run_s": cold, "scribble_change_s": change,
         "pose_edit_s": statistics.median(poses), "cold_over_rescribble": cold / change,
+        "studio_stroke_s": statistics.median(strokes) if strokes else None,
+        "studio_pose_drag_s": statistics.median(drags) if drags else None,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-        "runs": {"cold_s": colds, "scribble_change_s": changes, "pose_edit_s": poses},
+        "runs": {"cold_s": colds, "scribble_change_s": changes, "pose_edit_s": poses,
+                 "studio_stroke_s": strokes, "studio_pose_drag_s": drags},
     }
+
+
+# The studio's strokes, from the scenario's first scribble (legs 0 and 1): which
+# leg each paints (+) or erases (-). Every stroke makes a selection that session
+# has not seen, so none can be answered from its cache.
+STROKES = ((2, False), (3, False), (0, True), (1, True), (0, False), (2, True))
+
+
+def studio_edits(graph: Graph, scribbles: list, memory: int,
+                 repeats: int) -> tuple[list, list]:
+    """Seconds of brush strokes and pose drags in the studio's model, in a new session.
+
+    A stroke paints (or erases) the faces of one leg (a sphere of the
+    scenario's scribbles) and lasts until the new animation is there to
+    play; a drag turns the part under a leg's face to a new angle and lasts
+    until the shown frame is re-solved. What the browser then draws is not
+    counted.
+    """
+    from animsynth.runtime.studio import StudioModel
+    from animsynth.runtime.studio.picking import brush_faces
+
+    model = StudioModel(Session(graph.copy(), cache_dir=False, memory_bytes=memory))
+    model.run()
+    mesh = model.target_mesh()
+    legs = scribbles[-1]  # the scribble of all four legs
+
+    def leg_faces(leg: int) -> np.ndarray:
+        x, y, z, radius = legs[leg]
+        return brush_faces(mesh.vertices, mesh.faces, (x, y, z), radius)
+
+    strokes = [model.paint_faces("scribble", leg_faces(leg), erase=erase).seconds
+               for leg, erase in STROKES[:2 * repeats]]
+    parts = model.value("partition").parts
+    leg = leg_faces(0)
+    face = int(leg[np.argmax(parts[leg] >= 0)])
+    model.preview_pose("scribble", face, 5.0)  # the drag's first step selects the part
+    drags = []
+    for i in range(2 * repeats):
+        start = time.perf_counter()
+        model.preview_pose("scribble", face, 10.0 + 5.0 * i)
+        drags.append(time.perf_counter() - start)
+    return strokes, drags
 
 
 def machine() -> dict:
@@ -184,10 +235,11 @@ def table(results: dict) -> str:
     """The results beside the paper's Table 1, as text."""
     lines = [f"{'':9} {'tris':>7} {'fr':>3} {'src':>5} | {'blending s':>17} | {'factorize s':>17} | "
              f"{'solve ms/frame':>17} | {'warp':>5} {'corr':>5} {'interp':>6} | "
-             f"{'cold':>6} {'scribble':>8} {'ratio':>5} {'pose ms':>7} {'peak MB':>7}",
+             f"{'cold':>6} {'scribble':>8} {'ratio':>5} {'pose ms':>7} {'peak MB':>7} | "
+             f"{'stroke':>6} {'drag':>5}",
              f"{'':9} {'':>7} {'':>3} {'':>5} | {'ours':>8} {'paper':>8} | {'ours':>8} {'paper':>8} | "
              f"{'ours':>8} {'paper':>8} | {'s':>5} {'s':>5} {'ms/fr':>6} | {'s':>6} {'s':>8} "
-             f"{'':>5} {'':>7} {'':>7}"]
+             f"{'':>5} {'':>7} {'':>7} | {'s':>6} {'ms':>5}"]
     for size, r in results.items():
         _, blending, factorization, solve = PAPER.get(size, (0, np.nan, np.nan, np.nan))
         lines.append(
@@ -197,9 +249,11 @@ def table(results: dict) -> str:
             f"{1000 * r['solve_per_frame_s']:8.1f} {1000 * solve:8.1f} | {r['warp_s']:5.2f} "
             f"{r['correspondence_s']:5.2f} {1000 * r['interpolate_per_frame_s']:6.1f} | "
             f"{r['cold_run_s']:6.2f} {r['scribble_change_s']:8.3f} {r['cold_over_rescribble']:5.1f} "
-            f"{1000 * r['pose_edit_s']:7.1f} {r['peak_rss_mb']:7.0f}")
+            f"{1000 * r['pose_edit_s']:7.1f} {r['peak_rss_mb']:7.0f} | "
+            + (f"{r['studio_stroke_s']:6.3f} {1000 * r['studio_pose_drag_s']:5.1f}"
+               if r["studio_stroke_s"] is not None else f"{'-':>6} {'-':>5}"))
     lines.append("Paper: C++ on a Pentium 4 3.4 GHz (Table 1). Ours: medians; "
-                 "one process per size.")
+                 "one process per size; stroke and drag: the studio's model, no browser.")
     return "\n".join(lines)
 
 

@@ -183,3 +183,23 @@ def test_truncated_cache_entry_is_recomputed_not_fatal(graph_file, tmp_path):
     assert statuses["y"] == "computed"
     assert (tmp_path / "out" / "y.txt").read_text() == "20.0 30.0"
     np.testing.assert_array_equal(np.loadtxt(tmp_path / "out" / "y.txt"), [20.0, 30.0])
+
+
+def test_bench_measures_a_size_and_writes_the_json_outside_checks_read(tmp_path):
+    out = tmp_path / "bench.json"
+    run = animsynth("bench", "--sizes", "dino", "--repeats", "1", "--json", str(out), cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    report = json.loads(out.read_text())
+    dino = report["sizes"]["dino"]
+    assert set(report) == {"machine", "sizes"} and list(report["sizes"]) == ["dino"]
+    assert abs(dino["triangles"] - 20000) < 1000 and dino["frames"] == 48
+    assert dino["source"] == "procedural"
+    seconds = ["warp_s", "correspondence_s", "blend_weights_s", "factorization_s",
+               "solve_per_frame_s", "interpolate_per_frame_s", "cold_run_s", "scribble_change_s",
+               "pose_edit_s", "studio_stroke_s", "studio_pose_drag_s"]
+    assert all(dino[key] > 0 for key in seconds), dino
+    assert dino["cold_over_rescribble"] == pytest.approx(dino["cold_run_s"] / dino["scribble_change_s"])
+    assert dino["cold_run_s"] > dino["scribble_change_s"] > dino["pose_edit_s"]
+    assert 0 < dino["peak_rss_mb"] < 24 * 1024
+    # The table beside the paper's: the paper's Dino blending time is printed with ours.
+    assert "dino" in run.stdout and "1.063" in run.stdout
