@@ -307,6 +307,27 @@ def test_paint_faces_marks_exactly_those_faces_and_erase_takes_them_back(studio)
             studio.paint_faces("legs_scribble", np.array(bad))
 
 
+def test_a_rectangle_or_a_stroke_paints_what_it_covers_on_the_target(studio):
+    mesh = studio.target_mesh()
+    # From the front (+z), the camera's y pointing down the screen.
+    view = View(np.array([0.0, 1.0, 6.0]), np.diag([1.0, -1.0, -1.0]), np.radians(40), 1.5)
+    corners = ([0.45, 0.45], [0.55, 0.55])
+    expected = rectangle_faces(mesh.vertices, mesh.faces, view, *corners)
+    assert 0 < len(expected) < len(mesh.faces) / 4
+    edit = studio.paint_rectangle("arms_scribble", view, *corners)
+    np.testing.assert_array_equal(edit.faces, expected)
+    assert studio.value("arms_scribble")[expected].all()
+    studio.paint_rectangle("arms_scribble", view, *corners, erase=True)
+    assert not studio.value("arms_scribble")[expected].any()
+    assert studio.paint_rectangle("arms_scribble", view, [0, 0], [0.01, 0.01]) is None
+
+    rays = [ray_onto(studio, face) for face in expected[:3]]
+    stroke = studio.paint_stroke("arms_scribble", rays, 0.05)
+    np.testing.assert_array_equal(stroke.faces, stroke_faces(mesh.vertices, mesh.faces, rays, 0.05))
+    assert studio.value("arms_scribble")[expected[:3]].all()
+    studio.paint_faces("arms_scribble", stroke.faces, erase=True)
+
+
 def test_the_indicator_and_partition_overlays_follow_the_layers_partition(studio):
     partition = studio.value(studio.chains["legs_scribble"].partition)
     np.testing.assert_array_equal(studio.labels("indicator", "legs_scribble"),

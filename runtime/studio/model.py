@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -268,7 +268,7 @@ class StudioModel:
         with self.lock:
             return (self.last or self.run())[ref]
 
-    def _edit(self, node_id: str, apply: Any, changes: dict[str, Any],
+    def _edit(self, node_id: str, apply: Callable[[], None], changes: dict[str, Any],
               faces: np.ndarray | None = None) -> Edit:
         """Apply a change to the graph and run; undo it if the graph or the run fails.
 
