@@ -561,8 +561,11 @@ def test_painting_in_the_browser_recomputes_downstream_and_replays(browser_page,
     try:
         page = browser_page
         page.goto(f"http://127.0.0.1:{app.port}/")
-        assert wait_for(lambda: any(c.camera.update_timestamp for c in app.server.get_clients()
-                                    .values())), "the page never reported its camera"
+        # Pixels are computed from the camera the page reports: wait until it reports the
+        # studio's framing, not the default it starts with.
+        assert wait_for(lambda: any(np.allclose(c.camera.position, app.server.initial_camera.position,
+                                                atol=1e-3) for c in app.server.get_clients().values())), \
+            "the page never reported the studio's camera"
         app.playing.value = False  # hold one frame so the canvas can be compared
         app.tool.value, app.radius.value = "erase", 0.8
         camera = next(iter(app.server.get_clients().values())).camera

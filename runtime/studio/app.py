@@ -220,10 +220,14 @@ class StudioApp:
             self._report(self.model.last, self.model.last_seconds)
 
     def show_target(self) -> None:
-        """Draw the target mesh coloured by the chosen overlay."""
+        """Draw the target mesh coloured by the chosen overlay, or, while a pose is being
+        edited, with the part that turns in the layer's colour."""
         mesh = self.model.target_mesh()
-        overlay = str(self.overlay.value)
-        labels = self.model.labels(overlay, str(self.layer.value))
+        overlay, layer = str(self.overlay.value), str(self.layer.value)
+        labels = self.model.labels(overlay, layer)
+        if self.tool.value == "pose" and self.pose_face is not None:
+            overlay, labels = "selection", np.full(len(mesh.faces), -1)
+            labels[self.model.pose_faces] = self.model.layers.index(layer)
         if self.target is not None:
             self.target.remove()
         self.target = ColouredMesh(self.server, "/target", mesh.faces, labels,
@@ -330,6 +334,7 @@ class StudioApp:
                 return
             self.pose_face = hit.face
             self._preview_pose()
+            self.show_target()  # the part that turns
 
     async def _on_drag(self, event: Any) -> None:
         # Async, so that viser delivers the phases in order; the paint itself runs in a
@@ -440,12 +445,13 @@ class StudioApp:
 
     def _commit_pose(self) -> None:
         edit = self.model.commit_pose(*self._pose_arguments())
+        self.pose_face = None
         self._after_edit(edit, f"pose committed as `{edit.node_id}`")
 
     def _discard_pose(self) -> None:
         self.model.discard_pose()
         self.pose_face = None
-        self.show_frame(self.frame)
+        self.refresh()
         self.status.content = "pose preview discarded"
 
     def _save(self) -> None:
