@@ -37,6 +37,7 @@ from animsynth.runtime.studio import (
     rectangle_faces,
     relative,
     result_ref,
+    screen_turn,
     scribble_changes,
     scribble_nodes,
     stroke_faces,
@@ -165,6 +166,16 @@ def test_a_stroke_is_a_dab_where_each_ray_hits_and_the_faces_hit():
     assert len(stroke_faces(vertices, faces, rays[2:], 0.8)) == 0
     hit = pick_face(vertices, faces, [0.9, 0.2, 1], [0, 0, -1])
     assert nearest_corner(vertices, faces, hit) == 5  # the vertex (1, 0, 0)
+
+
+@pytest.mark.parametrize("end, aspect, degrees", [
+    ((0.5, 0.4), 1.0, 90.0),     # right to up: a quarter turn counter-clockwise
+    ((0.5, 0.6), 1.0, -90.0),    # right to down: clockwise
+    ((0.4, 0.5), 1.0, -180.0),   # half a turn either way
+    ((0.6, 0.4), 2.0, 26.565),   # a wide canvas: screen x counts double
+])
+def test_a_pose_drag_turns_by_the_angle_swept_about_the_parts_centre(end, aspect, degrees):
+    assert screen_turn((0.5, 0.5), (0.6, 0.5), end, aspect) == pytest.approx(degrees, abs=1e-3)
 
 
 def test_parts_get_palette_labels_and_sub_meshes_carry_only_their_vertices():

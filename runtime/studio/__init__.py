@@ -61,6 +61,7 @@ from animsynth.runtime.studio.picking import (
     pick_face,
     quaternion_matrix,
     rectangle_faces,
+    screen_turn,
     stroke_faces,
 )
 
@@ -69,5 +70,5 @@ __all__ = [
     "scribble_nodes", "Edit", "StudioModel", "describe_run", "inside_folder", "layer_frame",
     "painted", "scribble_changes", "OVERLAYS", "compact", "face_groups", "heat_labels",
     "label_colour", "layer_labels", "part_labels", "relative", "View", "brush_faces", "face_centroids",
-    "nearest_corner", "pick_face", "quaternion_matrix", "rectangle_faces", "stroke_faces",
+    "nearest_corner", "pick_face", "quaternion_matrix", "rectangle_faces", "screen_turn", "stroke_faces",
 ]

@@ -9,8 +9,9 @@ pointer does what the "tool" says, with viser's scene events:
   rectangle (faces facing the camera whose centroids fall inside);
 - markers: click a vertex of the chosen layer's source (shown at rest),
   then one of the target: the pair joins the layer's markers;
-- pose: click a face of a stiff part; the angle slider turns it about the
-  view axis and the frame on screen is re-solved; "commit pose" keeps it.
+- pose: click a face of a stiff part; the angle slider, or a drag on the
+  target around the part, turns it about the view axis and the frame on
+  screen is re-solved; "commit pose" keeps it.
 
 Every callback is guarded: a rejected input is reported in the status line
 and the server keeps serving.
@@ -37,7 +38,14 @@ from animsynth.runtime.studio.overlays import (
     label_colour,
     relative,
 )
-from animsynth.runtime.studio.picking import View, nearest_corner, pick_face, quaternion_matrix
+from animsynth.runtime.studio.picking import (
+    View,
+    face_centroids,
+    nearest_corner,
+    pick_face,
+    quaternion_matrix,
+    screen_turn,
+)
 
 TOOLS = ("paint", "erase", "markers", "pose")
 NEW_CREATURE = "(new creature)"
@@ -99,6 +107,8 @@ class StudioApp:
         self.sources: dict[str, ColouredMesh] = {}
         self.frame = 0
         self.stroke: list[tuple[np.ndarray, np.ndarray]] = []
+        # Where a pose drag began: the part's centre on screen and the angle then.
+        self.turn_start: tuple[np.ndarray, float] | None = None
         self.pending_source_vertex: int | None = None
         # (layer, source vertex per marker, point cloud) of the markers shown on a source.
         self.source_markers: tuple[str, np.ndarray, Any] | None = None
@@ -339,6 +349,9 @@ class StudioApp:
     async def _on_drag(self, event: Any) -> None:
         # Async, so that viser delivers the phases in order; the paint itself runs in a
         # thread, so that the event loop keeps serving while the session runs.
+        if self.tool.value == "pose":
+            self._turn(event)
+            return
         if self.tool.value not in ("paint", "erase"):
             return
         if event.phase == "start":
@@ -348,6 +361,21 @@ class StudioApp:
             rays, self.stroke = self.stroke, []
             threading.Thread(target=self._guarded(lambda _: self._finish_stroke(rays)),
                              args=(None,), daemon=True).start()
+
+    def _turn(self, event: Any) -> None:
+        """In the pose tool, a drag on the target turns the part by the angle the pointer
+        sweeps about the part's centre on screen (through the angle slider, which previews)."""
+        if self.pose_face is None or not len(self.model.pose_faces):
+            return
+        view = view_of(event.client.camera)
+        if event.phase == "start":
+            mesh = self.model.target_mesh()
+            centre = face_centroids(mesh.vertices, mesh.faces[self.model.pose_faces]).mean(axis=0)
+            self.turn_start = (view.project(centre[None])[0][0], float(self.angle.value))
+        elif self.turn_start is not None:
+            centre, angle = self.turn_start
+            swept = screen_turn(centre, event.start_screen_pos, event.end_screen_pos, view.aspect)
+            self.angle.value = float(np.clip(angle + swept, -180.0, 180.0))
 
     def _finish_stroke(self, rays: list[tuple[np.ndarray, np.ndarray]]) -> None:
         erase = self.tool.value == "erase"

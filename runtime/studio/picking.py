@@ -204,3 +204,25 @@ def rectangle_faces(vertices: np.ndarray, faces: np.ndarray, view: View,
     screen, depth = view.project(centroids)
     inside = np.all((screen >= low) & (screen <= high), axis=1)
     return np.flatnonzero(facing & inside & (depth > 0)).astype(np.int64)
+
+
+def screen_turn(centre: Sequence[float], start: Sequence[float], end: Sequence[float],
+                aspect: float) -> float:
+    """Degrees the pointer sweeps about a screen point going from ``start`` to ``end``,
+    counter-clockwise as the viewer sees it (the pose node's sense for a view axis).
+
+    Parameters
+    ----------
+    centre, start, end : screen positions in [0, 1]^2 from the upper-left corner
+    aspect : float, width over height of the canvas (so that angles are true on screen)
+
+    Returns
+    -------
+    float in [-180, 180)
+    """
+    def heading(point: Sequence[float]) -> float:
+        # Screen y grows downwards; up is positive for a counter-clockwise angle.
+        return float(np.arctan2(centre[1] - point[1], (point[0] - centre[0]) * aspect))
+
+    turn = np.degrees(heading(end) - heading(start))
+    return float((turn + 180.0) % 360.0 - 180.0)
