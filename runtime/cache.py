@@ -59,20 +59,20 @@ class Entry:
 
 # What losing any entry costs beyond its own compute time: making it again may
 # first mean making its inputs again (a mesh evicted for 1 MB can cost a 50 MB
-# animation's reload). Counting it keeps small values that are read at every
-# edit, whose loss would cascade, ahead of large stale ones.
+# animation's reload). Counting it keeps small values ahead of large ones.
 RECOMPUTE_OVERHEAD_S = 0.05
 
 
 @dataclass
 class _Held:
-    """A memory cache entry with its size in bytes and what losing it would cost."""
+    """A memory cache entry with its size in bytes, what losing it would cost, and
+    when its values were last read (run, then read count)."""
 
     entry: Entry
     size: int
     cost_per_byte: float
-    priority: float = 0.0
-    last_use: int = 0
+    last_run: int = 0
+    last_read: int = 0
 
 
 def value_nbytes(value: Any, depth: int = 0) -> int:
@@ -100,15 +100,21 @@ def value_nbytes(value: Any, depth: int = 0) -> int:
 
 
 class MemoryCache:
-    """Entries held in memory up to ``max_bytes``, the cheapest to lose evicted first.
+    """Entries held in memory up to ``max_bytes``; what is least likely to be missed goes first.
 
-    Which values to drop is decided by GreedyDual-Size (Cao and Irani, 1997):
-    an entry's priority is the cache's clock plus the seconds it took to make
-    per byte it holds, renewed on every use, and the entry of lowest priority
-    is evicted, the clock moving up to its priority. So a factorization (a
-    third of a second for 30 MB) outlives a stale 300 MB blend made in the
-    same time, and among equally costly values the least recently used go
-    first (ties are broken by last use).
+    Eviction order: first the values the current run has not read, oldest
+    run first (a value superseded by an edit, such as the blend of the
+    previous scribble, is read no more) and, within a run, the cheapest to
+    make again per byte they hold (a 300 MB blend goes before a 30 MB
+    factorization that took as long); then the values the current run has
+    read, least recently read first. A run reads in dependency order, so
+    the values it read last are nearest its results, where the next edit's
+    recomputation most likely starts: at Elephant size a cold run cannot
+    hold both the source's and the mapped gradients (420 MB each), and it
+    is the source's, needed again only if the markers change, that go.
+    Only reading a value counts (:meth:`get`); looking up an entry's hashes
+    (:meth:`peek`) does not, since a run looks up every node but reads the
+    values of few.
 
     Evicting drops an entry's values but keeps its output hashes (a few
     hundred bytes), up to ``max_hashes`` of them: the hashes are all a cached
@@ -122,38 +128,51 @@ class MemoryCache:
         self.max_hashes = max_hashes
         self._entries: dict[str, _Held] = {}
         self._hashes: OrderedDict[str, Entry] = OrderedDict()
-        self._clock = 0.0
-        self._uses = 0
+        self._run = 0
+        self._reads = 0
         self.nbytes = 0
 
-    def get(self, key: str) -> Entry | None:
-        """The entry (values included, when still held), its priority renewed."""
+    def start_run(self) -> None:
+        """Begin a run: from now on, reads count as this run's."""
+        self._run += 1
+
+    def peek(self, key: str) -> Entry | None:
+        """The entry (values included, when still held), without counting as a read."""
         held = self._entries.get(key)
         if held is not None:
-            self._renew(held)
             return held.entry
         stub = self._hashes.get(key)
         if stub is not None:
-            self._hashes.move_to_end(key)
+            self._hashes.move_to_end(key)  # hashes serve lookups: keep the looked-up ones
         return stub
+
+    def get(self, key: str) -> Entry | None:
+        """The entry (values included, when still held), counted as a read of its values."""
+        held = self._entries.get(key)
+        if held is not None:
+            self._read(held)
+        return self.peek(key)
 
     def put(self, key: str, entry: Entry, seconds: float = 0.0) -> None:
         """Hold ``entry``, which took ``seconds`` to compute (or load), evicting as needed."""
         self.discard(key)
         size = value_nbytes(entry.values)
         held = _Held(entry, size, (seconds + RECOMPUTE_OVERHEAD_S) / max(size, 1))
-        self._renew(held)
+        self._read(held)
         self._entries[key] = held
         self.nbytes += size
         while self.nbytes > self.max_bytes and len(self._entries) > 1:
-            victim = min((k for k in self._entries if k != key),
-                         key=lambda k: (self._entries[k].priority, self._entries[k].last_use))
-            self._clock = self._entries[victim].priority
+            victim = min((k for k in self._entries if k != key), key=self._eviction_order)
             self._evict(victim)
 
-    def _renew(self, held: _Held) -> None:
-        self._uses += 1
-        held.priority, held.last_use = self._clock + held.cost_per_byte, self._uses
+    def _eviction_order(self, key: str) -> tuple[int, float, int]:
+        held = self._entries[key]
+        stale = held.last_run < self._run
+        return held.last_run, held.cost_per_byte if stale else 0.0, held.last_read
+
+    def _read(self, held: _Held) -> None:
+        self._reads += 1
+        held.last_run, held.last_read = self._run, self._reads
 
     def _evict(self, key: str) -> None:
         held = self._entries.pop(key)

@@ -118,6 +118,7 @@ class Execution:
 
     # -- the walk ---------------------------------------------------------------------
     def run(self, targets: list[str] | None = None) -> dict[str, NodeState]:
+        self.memory.start_run()
         needed = scheduler.needed_nodes(self.dag, targets)
         readers = scheduler.readers_left(self.dag, needed)
         kept = set(targets) if targets is not None else {n for n in needed if not readers[n]}
@@ -159,7 +160,7 @@ class Execution:
         except OSError as error:
             self._fail(node_id, error, start)
         if cache_policy(spec, node_type) != "always":
-            entry = self.memory.get(state.recipe.key)
+            entry = self.memory.peek(state.recipe.key)  # its hashes; values are read later
             if entry is None and self.disk is not None:
                 entry = self.disk.get(state.recipe.key)
             if entry is not None and entry.files_intact():
@@ -187,7 +188,7 @@ class Execution:
         spec = self.graph.nodes[node_id]
         port = port or registry.get(spec.type).default_output()
         key = self.states[node_id].recipe.key
-        entry = self.memory.get(key)  # also marks the entry as recently used
+        entry = self.memory.get(key)  # a read: keeps the entry ahead in the eviction order
         if node_id in self.values:
             return self.values[node_id][port]
         if entry is not None and port in entry.values:

@@ -184,7 +184,7 @@ def plan(graph: Graph, memory: MemoryCache, disk: DiskCache | None,
             continue
         entry = None
         if cache_policy(spec, node_type) != "always":
-            entry = memory.get(recipe.key) or (disk.get(recipe.key) if disk else None)
+            entry = memory.peek(recipe.key) or (disk.get(recipe.key) if disk else None)
         if entry is not None and entry.files_intact():
             hashes[node_id] = entry.hashes
             items.append(PlanItem(node_id, spec.type, "cached", "same recipe as a cached run"))

@@ -362,28 +362,40 @@ def test_plan_names_the_changed_input(tmp_path):
     assert plan["s"].reason == "input b changed"
 
 
-def test_memory_cache_evicts_what_is_cheapest_to_make_again_per_byte():
+def test_memory_cache_evicts_stale_values_then_the_cheapest_to_make_again_per_byte():
     from animsynth.runtime.cache import Entry, MemoryCache
 
     def entry(nbytes: int) -> Entry:
         return Entry({"out": "h"}, {"out": np.zeros(nbytes // 8)})
 
-    cache = MemoryCache(max_bytes=3_000_000)
+    cache = MemoryCache(max_bytes=3_500_000)
+    cache.start_run()
     cache.put("factorization", entry(1_000_000), seconds=0.4)  # costly per byte
-    cache.put("stale_blend", entry(1_000_000), seconds=0.001)
-    cache.put("new_blend", entry(1_500_000), seconds=0.001)
-    assert "factorization" in cache and "new_blend" in cache and "stale_blend" not in cache
+    cache.put("mapped", entry(1_000_000), seconds=0.001)
+    cache.put("blend", entry(1_000_000), seconds=0.001)
+    # The next run reads the factorization and the mapped gradients, and replaces the blend.
+    cache.start_run()
+    cache.get("factorization"), cache.get("mapped")
+    cache.peek("blend")  # a lookup of hashes is not a read
+    cache.put("new_blend", entry(1_000_000), seconds=0.001)
+    held = {k for k in ("factorization", "mapped", "blend", "new_blend") if k in cache}
+    assert held == {"factorization", "mapped", "new_blend"}
     # The evicted entry keeps its hashes; its values are gone.
-    assert cache.get("stale_blend").hashes == {"out": "h"} and not cache.get("stale_blend").values
+    assert cache.peek("blend").hashes == {"out": "h"} and not cache.peek("blend").values
+    # Among values the current run has read, the least recently read goes first.
+    cache.put("another", entry(1_000_000), seconds=10.0)
+    assert "factorization" not in cache and {"mapped", "new_blend", "another"} <= set(
+        k for k in ("mapped", "new_blend", "another") if k in cache)
     assert cache.nbytes <= cache.max_bytes
 
-    # Among entries equally costly per byte, the least recently used goes first.
+    # Among values not read in the current run, the cheapest to make per byte goes first.
     cache = MemoryCache(max_bytes=2_500_000)
-    cache.put("a", entry(1_000_000), seconds=0.1)
-    cache.put("b", entry(1_000_000), seconds=0.1)
-    cache.get("a")
-    cache.put("c", entry(1_000_000), seconds=0.1)
-    assert "a" in cache and "c" in cache and "b" not in cache
+    cache.start_run()
+    cache.put("costly", entry(1_000_000), seconds=1.0)
+    cache.put("cheap", entry(1_000_000), seconds=0.001)
+    cache.start_run()
+    cache.put("new", entry(1_000_000), seconds=0.001)
+    assert "costly" in cache and "new" in cache and "cheap" not in cache
 
     # A value larger than the whole budget is still held, alone, until the next one.
     cache = MemoryCache(max_bytes=1_000)
