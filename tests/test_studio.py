@@ -613,12 +613,13 @@ def test_painting_in_the_browser_recomputes_downstream_and_replays(browser_page,
         # A drag along the front left leg paints the legs layer: one stroke, one run.
         app.layer.value, app.tool.value, app.radius.value = "legs_scribble", "paint", 0.12
         legs_before = model.graph.nodes["legs_scribble"].to_json()
-        path = [to_pixels(camera, np.array([0.42, y, 0.32])) for y in np.linspace(0.25, 0.9, 8)]
+        # Few pointer moves: a software-rendering browser takes most of a second for each.
+        path = [to_pixels(camera, np.array([0.42, y, 0.32])) for y in np.linspace(0.25, 0.9, 4)]
         page.mouse.move(*path[0])
         page.mouse.down()
         for point in path[1:]:
-            page.mouse.move(*point, steps=3)
-            page.wait_for_timeout(50)  # viser reports drag moves about 20 times a second
+            page.mouse.move(*point)
+            page.wait_for_timeout(60)  # viser reports drag moves about 20 times a second
         page.mouse.up()
         assert wait_for(lambda: "painted" in app.status.content), "the drag did not paint"
         assert model.graph.nodes["legs_scribble"].to_json() != legs_before

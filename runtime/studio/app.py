@@ -51,6 +51,9 @@ TOOLS = ("paint", "erase", "markers", "pose")
 NEW_CREATURE = "(new creature)"
 RESULT_COLOUR = (230, 200, 150)
 MARKER_COLOUR = (230, 30, 30)
+# No shadows: they add little to meshes side by side and double what a software
+# renderer (a headless browser, a machine without a GPU) draws each frame.
+PLAIN = {"cast_shadow": False, "receive_shadow": False}
 
 
 def view_of(camera: Any) -> View:
@@ -71,7 +74,7 @@ class ColouredMesh:
             used, local = compact(faces[ids])
             handle = server.scene.add_mesh_simple(
                 f"{name}/{label + 1}", vertices[used], local, color=colours(label),
-                side="double", position=tuple(position))
+                side="double", position=tuple(position), **PLAIN)
             self.groups.append((used, handle))
 
     def move(self, vertices: np.ndarray) -> None:
@@ -316,7 +319,7 @@ class StudioApp:
         if self.result_handle is None:
             self.result_handle = self.server.scene.add_mesh_simple(
                 "/result", vertices, animation.reference.faces, color=RESULT_COLOUR,
-                side="double", position=tuple(self.result_offset))
+                side="double", position=tuple(self.result_offset), **PLAIN)
         else:
             # Only the positions change from frame to frame: send those alone.
             self.result_handle.vertices = vertices
