@@ -143,8 +143,9 @@ def describe_run(result: RunResult, seconds: float) -> str:
 class Edit:
     """What one edit did: the node it is about, what it set, the run after it.
 
-    ``result`` is None when nothing changed (and nothing ran); ``faces`` are
-    the faces a brush stroke or a pose covered, empty for other edits.
+    ``result`` is None when nothing changed (and nothing ran); ``seconds`` is
+    the whole edit's, from changing the graph to the run's values; ``faces``
+    are the faces a brush stroke or a pose covered, empty for other edits.
     """
 
     node_id: str
@@ -279,6 +280,7 @@ class StudioModel:
         ValueError
             the change made the graph invalid (the graph's message) or its run failed.
         """
+        start = time.perf_counter()
         before = {k: NodeSpec(s.id, s.type, dict(s.params), dict(s.inputs), s.cache)
                   for k, s in self.graph.nodes.items()}
         try:
@@ -297,7 +299,7 @@ class StudioModel:
             # One kind of rejection for callers: the graph's own checks are bad input too.
             raise ValueError(str(error)) from error
         faces = np.zeros(0, dtype=np.int64) if faces is None else faces
-        return Edit(node_id, changes, result, self.last_seconds, faces)
+        return Edit(node_id, changes, result, time.perf_counter() - start, faces)
 
     # -- what is shown ----------------------------------------------------------------
     def target_mesh(self) -> Any:
