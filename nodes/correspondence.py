@@ -41,6 +41,7 @@ from animsynth.nodes.mesh import (
     check_mesh,
     face_centroids,
     face_normals,
+    point_tree,
 )
 from animsynth.nodes.rotations import polar_rotations
 
@@ -94,7 +95,7 @@ def compatible_faces(
     target_centroids = face_centroids(target_warped, target_faces)
     source_normals = face_normals(source_warped, source_faces)
     target_normals = face_normals(target_warped, target_faces)
-    tree = cKDTree(source_centroids)
+    tree = point_tree(source_centroids)
     m_t, m_s = len(target_faces), len(source_faces)
 
     diagonal = bounding_box_diagonal(target_warped)

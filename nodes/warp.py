@@ -32,7 +32,6 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.errors import InvalidInput
@@ -42,6 +41,7 @@ from animsynth.nodes.mesh import (
     SPDSolver,
     bounding_box_diagonal,
     check_mesh,
+    point_tree,
     vertex_normals,
 )
 
@@ -285,7 +285,7 @@ def fit_to_surface(
     """
     markers = check_markers(markers, len(source_vertices), len(target_vertices))
     unit = bounding_box_diagonal(target_vertices)
-    tree = cKDTree(target_warped)
+    tree = point_tree(target_warped)
     target_normals = vertex_normals(target_warped, target_faces)
     n = len(source_vertices)
     marker_positions = target_vertices[markers[:, 1]]

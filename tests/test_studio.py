@@ -4,6 +4,7 @@ then, when Playwright and Debian's chromium are there, the web app in a headless
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -628,10 +629,16 @@ def test_painting_in_the_browser_recomputes_downstream_and_replays(browser_page,
 
         # The README's pictures: the scribbles with the result, then the partition overlay.
         page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
+        # They go to docs/ when ANIMSYNTH_WRITE_DOCS=1, so that a plain test run leaves the
+        # checkout as it was.
+        pictures = DOCS if os.environ.get("ANIMSYNTH_WRITE_DOCS") == "1" else tmp_path
         page.wait_for_timeout(1000)
-        page.screenshot(path=str(DOCS / "studio-scribbles.png"))
+        page.screenshot(path=str(pictures / "studio-scribbles.png"))
         app.overlay.value = "partitions"
         page.wait_for_timeout(1000)
-        page.screenshot(path=str(DOCS / "studio-partitions.png"))
+        page.screenshot(path=str(pictures / "studio-partitions.png"))
+        for name in ("studio-scribbles.png", "studio-partitions.png"):
+            grey = np.asarray(Image.open(pictures / name).convert("L"), dtype=float)
+            assert grey.std() > 5, f"{name} is blank"
     finally:
         app.stop()
