@@ -43,6 +43,7 @@ from animsynth.runtime.studio import (
     scribble_nodes,
     stroke_faces,
 )
+from animsynth.runtime.studio.picking import JOIN_RADII, swept_faces
 
 MONSTER = Path(__file__).resolve().parents[1] / "graphs" / "monster.json"
 CHROMIUM = Path("/usr/bin/chromium")
@@ -160,9 +161,20 @@ def test_a_stroke_is_a_dab_where_each_ray_hits_and_the_faces_hit():
     centroids = face_centroids(vertices, faces)
     rays = [(centroids[0] + [0, 0, 1], [0, 0, -1]), (centroids[31] + [0, 0, 1], [0, 0, -1]),
             ([9, 9, 1], [0, 0, -1])]  # the last misses
-    expected = np.union1d(brush_faces(vertices, faces, centroids[0], 0.8),
-                          brush_faces(vertices, faces, centroids[31], 0.8))
-    np.testing.assert_array_equal(stroke_faces(vertices, faces, rays, 0.8), expected)
+    gap = np.linalg.norm(centroids[31] - centroids[0])  # 4.7, corner to corner
+    # Dabs farther apart than JOIN_RADII radii stay apart ...
+    radius = 0.9 * gap / JOIN_RADII
+    apart = np.union1d(brush_faces(vertices, faces, centroids[0], radius),
+                       brush_faces(vertices, faces, centroids[31], radius))
+    np.testing.assert_array_equal(stroke_faces(vertices, faces, rays, radius), apart)
+    # ... nearer ones are joined by the brush swept along the diagonal between them.
+    radius = 1.1 * gap / JOIN_RADII
+    joined = stroke_faces(vertices, faces, rays, radius)
+    np.testing.assert_array_equal(joined, swept_faces(vertices, faces, centroids[0], centroids[31],
+                                                      radius))
+    diagonal = [faces_i for faces_i in range(len(faces))
+                if abs(centroids[faces_i, 0] - centroids[faces_i, 1]) < 0.5]
+    assert set(diagonal) <= set(joined) and len(joined) < len(faces)
     np.testing.assert_array_equal(stroke_faces(vertices, faces, rays, 1e-6), [0, 31])
     assert len(stroke_faces(vertices, faces, rays[2:], 0.8)) == 0
     hit = pick_face(vertices, faces, [0.9, 0.2, 1], [0, 0, -1])

@@ -84,16 +84,46 @@ def brush_faces(vertices: np.ndarray, faces: np.ndarray, center: Sequence[float]
     This is the scribble node's own rule for spheres, so a brush dab selects
     what a sphere of the same size in the graph file would.
     """
-    offsets = face_centroids(vertices, faces) - np.asarray(center, dtype=np.float64)
-    return np.flatnonzero(np.einsum("ij,ij->i", offsets, offsets) <= radius * radius)
+    return swept_faces(vertices, faces, center, center, radius)
+
+
+# Consecutive dabs of a stroke closer than this many brush radii are joined by
+# the brush swept between them: a quick drag reports positions far apart. Farther
+# jumps are left apart, since they more likely cross empty space (between two
+# legs) where a straight sweep would paint what lies behind.
+JOIN_RADII = 6.0
+
+
+def swept_faces(vertices: np.ndarray, faces: np.ndarray, start: Sequence[float],
+                end: Sequence[float], radius: float) -> np.ndarray:
+    """Ids of the faces whose centroid is within ``radius`` of the segment from
+    ``start`` to ``end``: a brush of that radius swept along it.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+    start, end : (3,) points
+    radius : float
+    """
+    start, end = np.asarray(start, dtype=np.float64), np.asarray(end, dtype=np.float64)
+    offsets = face_centroids(vertices, faces) - start
+    segment = end - start
+    length2 = float(segment @ segment)
+    along = np.clip(offsets @ segment / length2, 0.0, 1.0) if length2 > 0 else 0.0
+    apart = offsets - np.multiply.outer(along, segment)
+    return np.flatnonzero(np.einsum("ij,ij->i", apart, apart) <= radius * radius)
 
 
 def stroke_faces(vertices: np.ndarray, faces: np.ndarray,
                  rays: Sequence[tuple[Sequence[float], Sequence[float]]], radius: float) -> np.ndarray:
-    """The faces a brush stroke covers: a dab of ``radius`` where each ray hits.
+    """The faces a brush stroke covers: a dab of ``radius`` where each ray hits,
+    consecutive dabs less than :data:`JOIN_RADII` radii apart joined by the
+    brush swept between them.
 
     Each dab also takes the face it hit, so that a brush smaller than the
-    faces still marks something. Rays that miss add nothing.
+    faces still marks something. Rays that miss add nothing (and break the
+    sweep).
 
     Parameters
     ----------
@@ -107,10 +137,16 @@ def stroke_faces(vertices: np.ndarray, faces: np.ndarray,
     (k,) int64 array, sorted face ids (empty when every ray missed)
     """
     covered = [np.zeros(0, dtype=np.int64)]
+    previous = None
     for origin, direction in rays:
         hit = pick_face(vertices, faces, origin, direction)
-        if hit is not None:
-            covered += [brush_faces(vertices, faces, hit.point, radius), [hit.face]]
+        if hit is None:
+            previous = None
+            continue
+        joined = previous is not None and np.linalg.norm(hit.point - previous) < JOIN_RADII * radius
+        start = previous if joined else hit.point
+        covered += [swept_faces(vertices, faces, start, hit.point, radius), [hit.face]]
+        previous = hit.point
     return np.unique(np.concatenate(covered)).astype(np.int64)
 
 
