@@ -654,3 +654,67 @@ def test_painting_in_the_browser_recomputes_downstream_and_replays(browser_page,
             assert grey.std() > 5, f"{name} is blank"
     finally:
         app.stop()
+
+
+def frontmost(points: np.ndarray, camera) -> int:
+    """The index of the point nearest the camera along its view axis: visible on its mesh."""
+    from viser.transforms import SO3
+
+    forward = SO3(np.asarray(camera.wxyz)).as_matrix()[:, 2]
+    return int(np.argmin(points @ forward))
+
+
+def test_markers_and_a_pose_edit_by_clicks_in_the_browser(browser_page, tmp_path):
+    from animsynth.runtime.studio import serve
+
+    load_plugins()
+    shutil.copy(MONSTER, tmp_path / "monster.json")
+    app = serve(Session(load_graph(tmp_path / "monster.json"), cache_dir=False), port=18766)
+    try:
+        page = browser_page
+        page.goto(f"http://127.0.0.1:{app.port}/")
+        assert wait_for(lambda: any(np.allclose(c.camera.position, app.server.initial_camera.position,
+                                                atol=1e-3) for c in app.server.get_clients().values()))
+        app.playing.value = False
+        camera = next(iter(app.server.get_clients().values())).camera
+        model = app.model
+        page.wait_for_timeout(1000)
+
+        # A marker pair: a vertex of the legs' source (drawn at rest in the row below), then
+        # one of the target.
+        app.layer.value, app.tool.value = "legs_scribble", "markers"
+        page.wait_for_timeout(500)
+        source = model.value(model.chain("legs_scribble", "source_mesh").source_mesh)
+        on_screen = source.vertices + app.source_offsets()["legs_scribble"]
+        pairs_before = len(model.markers("legs_scribble"))
+        page.mouse.click(*to_pixels(camera, on_screen[frontmost(on_screen, camera)]))
+        assert wait_for(lambda: "source vertex" in app.status.content), app.status.content
+        target = model.target_mesh().vertices
+        page.mouse.click(*to_pixels(camera, target[frontmost(target, camera)]))
+        assert wait_for(lambda: "marker pair added" in app.status.content), app.status.content
+        assert len(model.markers("legs_scribble")) == pairs_before + 1
+        assert model.graph.nodes["legs_markers"].type == "load_markers"
+
+        # A pose edit: click the front of the front left leg, turn it, commit it.
+        app.tool.value = "pose"
+        page.wait_for_timeout(500)
+        mesh = model.target_mesh()
+        parts = model.value("legs_partition").parts
+        leg = brush_faces(mesh.vertices, mesh.faces, [0.42, 0.4, 0.2], 0.3)
+        part = np.bincount(parts[leg][parts[leg] >= 0]).argmax()
+        faces = np.flatnonzero(parts == part)
+        centroids = face_centroids(mesh.vertices, mesh.faces[faces])
+        page.mouse.click(*to_pixels(camera, centroids[frontmost(centroids, camera)]))
+        assert wait_for(lambda: "pose:" in app.status.content), app.status.content
+        app.angle.value = 40.0
+        assert wait_for(lambda: "40 degrees" in app.status.content), app.status.content
+        shown = np.asarray(app.result_handle.vertices)
+        assert not np.allclose(shown, model.animation().frames[app.frame], atol=1e-3)
+        page.get_by_role("button", name="commit pose").click()
+        assert wait_for(lambda: "pose committed" in app.status.content), app.status.content
+        rotations = model.graph.nodes[model.result_node].inputs["rotations"]
+        assert model.graph.nodes[rotations].type == "pose"
+        # The committed result shows, on its frame, what the preview showed.
+        np.testing.assert_allclose(model.animation().frames[app.frame], shown, atol=1e-4)
+    finally:
+        app.stop()
