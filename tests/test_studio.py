@@ -143,6 +143,25 @@ def test_a_rectangle_takes_the_front_facing_faces_whose_centroids_fall_inside():
     assert len(rectangle_faces(vertices, faces, looking_down(-1.0), [0, 0], [1, 1])) == 0
 
 
+def test_a_rectangle_leaves_the_faces_hidden_behind_nearer_ones():
+    back, back_faces = grid(8)
+    front, front_faces = grid(8)
+    # A smaller grid one unit nearer the camera, over the lower-left quarter of the first.
+    front = front * [0.5, 0.5, 0.0] + [0.0, 0.0, 1.0]
+    vertices = np.vstack([back, front])
+    faces = np.vstack([back_faces, front_faces + len(back)])
+    view = View(np.array([4.0, 4.0, 14.0]), np.diag([1.0, -1.0, -1.0]), np.radians(40), 1.0)
+    taken = rectangle_faces(vertices, faces, view, [0, 0], [1, 1])
+    centroids = face_centroids(vertices, faces)
+    is_front = np.arange(len(faces)) >= len(back_faces)
+    covered = ~is_front & np.all(centroids[:, :2] < 4.0, axis=1)
+    assert set(np.flatnonzero(is_front)) <= set(taken)
+    assert not set(np.flatnonzero(covered)) & set(taken)
+    # Every back face outside the covered quarter, away from its edges, is taken.
+    clear = ~is_front & np.any(centroids[:, :2] > 4.5, axis=1)
+    assert set(np.flatnonzero(clear)) <= set(taken)
+
+
 def test_a_view_ray_passes_through_the_point_it_projects():
     view = View(np.array([0.3, 1.0, 4.0]), quaternion_matrix([0.1, 0.98, 0.05, 0.1]),
                 np.radians(50), 1.6)

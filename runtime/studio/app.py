@@ -6,7 +6,7 @@ pointer does what the "tool" says, with viser's scene events:
 
 - paint / erase: drag on the target (a stroke: one dab per pointer move,
   applied when the button is released), click for one dab, or shift-drag a
-  rectangle (faces facing the camera whose centroids fall inside);
+  rectangle (faces seen from the camera whose centroids fall inside);
 - markers: click a vertex of the chosen layer's source (shown at rest),
   then one of the target: the pair joins the layer's markers;
 - pose: click a face of a stiff part; the angle slider, or a drag on the

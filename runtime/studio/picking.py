@@ -209,16 +209,91 @@ class View:
         return self.rotation @ OPENCV_TO_VIEW
 
 
+# Cells of the depth test: the median face's size on screen, but no smaller than
+# this fraction of the canvas height (the buffer's size stays bounded).
+SMALLEST_DEPTH_CELL = 1 / 1024
+# Where a face writes its depth: the barycentric lattice of thirds (corners, edge
+# thirds, centroid), so that a face up to about three cells wide leaves no hole.
+_LATTICE = np.array([(i, j, 3 - i - j) for i in range(4) for j in range(4 - i)]) / 3.0
+
+
+def unoccluded(vertices: np.ndarray, faces: np.ndarray, view: View,
+               facing: np.ndarray) -> np.ndarray:
+    """Which faces are not hidden behind nearer faces, by a coarse depth buffer.
+
+    The canvas is cut into square cells about the size of the median face
+    on screen; every face that looks at the camera writes its nearest depth
+    into the cells under a lattice of its points (corners, edge thirds,
+    centroid), and a face counts as
+    seen when its centroid is no farther behind the nearest depth written
+    in its centroid's cell than its own plane explains (its depth extent,
+    plus its depth's rate of change on screen times the reach of a
+    neighbour in that cell). Approximate where faces are more than about
+    three cells wide (holes between their lattice points) and at
+    silhouettes (a cell there holds near and far).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+    view : the camera
+    facing : (m,) bool array, faces that look at the camera (the only occluders)
+
+    Returns
+    -------
+    (m,) bool array
+    """
+    screen, depth = view.project(vertices)
+    corners_screen, corners_depth = screen[faces], depth[faces]  # (m, 3, 2), (m, 3)
+    centroid_screen, centroid_depth = view.project(vertices[faces].mean(axis=1))
+    in_front = facing & np.all(corners_depth > 0, axis=1)
+    if not in_front.any():
+        return np.zeros(len(faces), dtype=bool)
+    # Screen x is scaled by the aspect so that cells are square on the canvas.
+    scale = np.array([view.aspect, 1.0])
+    extent = np.ptp(corners_screen[in_front] * scale, axis=1).max(axis=1)
+    cell = max(float(np.median(extent)), SMALLEST_DEPTH_CELL)
+    columns = int(np.ceil(view.aspect / cell)) + 1
+
+    rows = int(np.ceil(1.0 / cell)) + 1
+    off_canvas = columns * rows  # one more cell, written by points off the canvas, read by none
+
+    def cells(points: np.ndarray) -> np.ndarray:
+        ij = np.floor(np.clip(points, 0.0, 1.0) * scale / cell).astype(np.int64)
+        on_canvas = np.all((points >= 0.0) & (points <= 1.0), axis=-1)
+        return np.where(on_canvas, ij[..., 1] * columns + ij[..., 0], off_canvas)
+
+    writers = np.flatnonzero(in_front)
+    written = cells(np.einsum("pc,wcx->wpx", _LATTICE, corners_screen[writers]))
+    nearest = np.full(off_canvas + 1, np.inf)
+    np.minimum.at(nearest, written.ravel(),
+                  np.repeat(corners_depth[writers].min(axis=1), len(_LATTICE)))
+    # On one surface, depth changes across the canvas at the rate of the face's own
+    # plane; nearer depths written in the same cell by neighbours are excused up to
+    # that rate times the distance a neighbour's corner can be (two cells and a face).
+    corners = corners_screen * scale
+    edges, rises = corners[:, 1:] - corners[:, :1], corners_depth[:, 1:] - corners_depth[:, :1]
+    det = edges[:, 0, 0] * edges[:, 1, 1] - edges[:, 0, 1] * edges[:, 1, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope_x = (rises[:, 0] * edges[:, 1, 1] - rises[:, 1] * edges[:, 0, 1]) / det
+        slope_y = (rises[:, 1] * edges[:, 0, 0] - rises[:, 0] * edges[:, 1, 0]) / det
+    rate = np.where(np.abs(det) > 1e-15, np.hypot(slope_x, slope_y), np.inf)
+    reach = 2 * cell + np.ptp(corners, axis=1).max(axis=1)
+    with np.errstate(invalid="ignore"):  # an edge-on face (infinite rate) is always excused
+        slack = np.ptp(corners_depth, axis=1) + np.nan_to_num(rate * reach, nan=np.inf)
+    seen = centroid_depth <= nearest[cells(centroid_screen)] + slack
+    return in_front & seen
+
+
 def rectangle_faces(vertices: np.ndarray, faces: np.ndarray, view: View,
                     corner_a: Sequence[float], corner_b: Sequence[float]) -> np.ndarray:
-    """The faces a screen rectangle selects: front-facing, centroid inside the rectangle.
+    """The faces a screen rectangle selects: seen from the camera, centroid inside the rectangle.
 
-    A face is taken when its centroid is in front of the camera, projects
-    inside the rectangle (edges included) and its normal (by its winding,
-    counter-clockwise outward) points towards the camera. Faces hidden
-    behind nearer ones are not excluded: there is no depth test, so a
-    rectangle over the near leg also takes the far leg's faces that look
-    the same way.
+    A face is taken when its centroid projects inside the rectangle (edges
+    included), its normal (by its winding, counter-clockwise outward)
+    points towards the camera and it is not hidden behind nearer faces
+    (:func:`unoccluded`), so that a rectangle over the near leg leaves the
+    far leg alone.
 
     Parameters
     ----------
@@ -237,9 +312,9 @@ def rectangle_faces(vertices: np.ndarray, faces: np.ndarray, view: View,
     centroids = triangles.mean(axis=1)
     normals = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
     facing = np.einsum("ij,ij->i", normals, view.position - centroids) > 0
-    screen, depth = view.project(centroids)
+    screen, _ = view.project(centroids)
     inside = np.all((screen >= low) & (screen <= high), axis=1)
-    return np.flatnonzero(facing & inside & (depth > 0)).astype(np.int64)
+    return np.flatnonzero(inside & unoccluded(vertices, faces, view, facing)).astype(np.int64)
 
 
 def screen_turn(centre: Sequence[float], start: Sequence[float], end: Sequence[float],
