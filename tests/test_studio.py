@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from animsynth.graph import load_graph
+from animsynth.graph.model import OutputRef
 from animsynth.nodes.formats import read_animation
 from animsynth.runtime.cli import build_parser, load_plugins
 from animsynth.runtime.session import Session
@@ -72,6 +73,10 @@ def test_a_ray_picks_the_face_under_it_from_either_side():
         assert hit.face == 13
         np.testing.assert_allclose(hit.point, centre, atol=1e-12)
         assert hit.distance == pytest.approx(2.0)
+    # In any units: a mesh a millionth (or a million times) the size picks the same face.
+    for scale in (1e-6, 1e6):
+        hit = pick_face(vertices * scale, faces, (centre + [0, 0, 2]) * scale, [0, 0, -1])
+        assert hit is not None and hit.face == 13
 
 
 def test_the_nearest_of_two_stacked_faces_is_picked():
@@ -505,11 +510,36 @@ def test_malformed_pose_edits_are_rejected_and_leave_the_result_alone(studio):
     for args in (("legs_scribble", flexible, 10.0), ("nope", int(part[0]), 10.0),
                  ("legs_scribble", int(part[0]), float("inf")), ("legs_scribble", int(part[0]), "x"),
                  ("legs_scribble", -1, 10.0), ("legs_scribble", int(part[0]), 10.0, np.eye(3) * 2),
-                 ("legs_scribble", int(part[0]), 10.0, None, 10**6)):
+                 ("legs_scribble", int(part[0]), 10.0, None, 10**6),
+                 ("legs_scribble", int(part[0]), 1e6)):  # finite, beyond the pose node's range
         with pytest.raises(ValueError):
             studio.preview_pose(*args)
+        # Nothing of a refused preview stays behind to break the next run.
+        assert studio.graph.to_json() == before
+    assert studio.saved_graph().to_json() == before
+    # ... and the studio goes on editing (faces not yet scribbled, taken back after).
+    mask = np.asarray(studio.value("legs_scribble"), dtype=bool).copy()
+    fresh = part[~mask[part]][:3]
+    assert studio.paint_faces("legs_scribble", fresh).result.ok
+    studio.paint_faces("legs_scribble", fresh, erase=True)
+    np.testing.assert_array_equal(studio.value("legs_scribble"), mask)
+
+
+def test_a_previewed_pose_is_not_saved(studio, tmp_path):
+    part = largest_part(studio, "legs_scribble")
+    studio.preview_pose("legs_scribble", int(part[0]), 15.0)
+    assert any(node.startswith("studio_") for node in studio.graph.nodes)
+    saved = json.loads(studio.save("previewed.json").read_text())
+    assert not any(node.startswith("studio_") for node in saved["nodes"])
     studio.discard_pose()
-    assert studio.saved_graph().to_json() == before == studio.graph.to_json()
+    assert not any(node.startswith("studio_") for node in studio.graph.nodes)
+
+
+def test_the_graph_is_saved_only_directly_in_its_folder(studio):
+    # Its relative file paths would point elsewhere from a subfolder.
+    for name in ("sub/edited.json", "../edited.json", "edited.txt"):
+        with pytest.raises(ValueError):
+            studio.save(name)
 
 
 def test_export_writes_the_result_inside_the_graph_folder_only(studio):
@@ -737,3 +767,22 @@ def test_markers_and_a_pose_edit_by_clicks_in_the_browser(browser_page, tmp_path
         np.testing.assert_allclose(model.animation().frames[app.frame], shown, atol=1e-4)
     finally:
         app.stop()
+
+
+def test_removing_a_layer_keeps_the_pictures_whose_inputs_stay(tmp_path):
+    load_plugins()
+    shutil.copy(MONSTER, tmp_path / "monster.json")
+    model = StudioModel(Session(load_graph(tmp_path / "monster.json"), cache_dir=False))
+    model.run()
+    # A pose committed on the wings' partition keeps part of the wings' chain alive.
+    model.commit_pose("wings_scribble", int(largest_part(model, "wings_scribble")[0]), 20.0)
+    before = dict(model.graph.nodes)
+    model.remove_layer("wings_scribble")
+    removed = set(before) - set(model.graph.nodes)
+    assert "wings" in removed and "wings_partition" in model.graph.nodes
+    for node in removed:
+        spec = before[node]
+        if spec.type.startswith(("render_", "save_")):
+            assert any(OutputRef.parse(ref).node in removed for ref in spec.inputs.values()), node
+    kept_pictures = {n for n in model.graph.nodes if model.graph.nodes[n].type.startswith("render_")}
+    assert {"bird_indicator_picture", "warp_picture"} <= kept_pictures

@@ -57,9 +57,18 @@ PLAIN = {"cast_shadow": False, "receive_shadow": False}
 
 
 def view_of(camera: Any) -> View:
-    """The :class:`View` of a viser client's camera."""
+    """The :class:`View` of a viser client's camera.
+
+    Raises
+    ------
+    ValueError
+        a field of view or aspect that no canvas has (the browser reports them).
+    """
+    fov, aspect = float(camera.fov), float(camera.aspect)
+    if not (0 < fov < np.pi and 1e-3 < aspect < 1e3):
+        raise ValueError(f"the browser reported a camera with fov {fov} and aspect {aspect}")
     return View(np.asarray(camera.position, dtype=np.float64), quaternion_matrix(camera.wxyz),
-                float(camera.fov), float(camera.aspect))
+                fov, aspect)
 
 
 class ColouredMesh:
@@ -112,7 +121,8 @@ class StudioApp:
         self.stroke: list[tuple[np.ndarray, np.ndarray]] = []
         # Where a pose drag began: the part's centre on screen and the angle then.
         self.turn_start: tuple[np.ndarray, float] | None = None
-        self.pending_source_vertex: int | None = None
+        # The source vertex of a marker pair being placed, with the layer it belongs to.
+        self.pending_source_vertex: tuple[str, int] | None = None
         # (layer, source vertex per marker, point cloud) of the markers shown on a source.
         self.source_markers: tuple[str, np.ndarray, Any] | None = None
         self.pose_face: int | None = None
@@ -296,6 +306,8 @@ class StudioApp:
         if chain.markers is None or chain.source_mesh is None:
             self.marker_list.content = "this layer has no markers node"
             self.source_markers = None
+            for cloud in ("/markers/target", "/markers/source"):  # the last layer's
+                self.server.scene.remove_by_name(cloud)
             return
         pairs = self.model.markers(layer)
         source_mesh = self.model.value(chain.source_mesh)
@@ -313,6 +325,10 @@ class StudioApp:
 
     def show_frame(self, frame: int) -> None:
         """Show one frame of the result, and the frame each source plays then."""
+        with self.model.lock:  # a scrub arrives on its own thread; edits rebuild the sources
+            self._show_frame(frame)
+
+    def _show_frame(self, frame: int) -> None:
         animation = self.model.animation()
         self.frame = frame % len(animation.frames)
         vertices = animation.frames[self.frame].astype(np.float32)
@@ -350,8 +366,14 @@ class StudioApp:
             self.show_target()  # the part that turns
 
     async def _on_drag(self, event: Any) -> None:
-        # Async, so that viser delivers the phases in order; the paint itself runs in a
-        # thread, so that the event loop keeps serving while the session runs.
+        # Async, so that viser delivers the phases in order; what takes time (the paint,
+        # the pose preview) runs in a thread, so that the event loop keeps serving.
+        self._guarded(self._drag_phase)(event)
+
+    def _in_background(self, callback: Callable[[Any], None], argument: Any) -> None:
+        threading.Thread(target=self._guarded(callback), args=(argument,), daemon=True).start()
+
+    def _drag_phase(self, event: Any) -> None:
         if self.tool.value == "pose":
             self._turn(event)
             return
@@ -362,8 +384,7 @@ class StudioApp:
         self.stroke.append(view_of(event.client.camera).ray(event.end_screen_pos))
         if event.phase == "end":
             rays, self.stroke = self.stroke, []
-            threading.Thread(target=self._guarded(lambda _: self._finish_stroke(rays)),
-                             args=(None,), daemon=True).start()
+            self._in_background(self._finish_stroke, rays)
 
     def _turn(self, event: Any) -> None:
         """In the pose tool, a drag on the target turns the part by the angle the pointer
@@ -378,7 +399,9 @@ class StudioApp:
         elif self.turn_start is not None:
             centre, angle = self.turn_start
             swept = screen_turn(centre, event.start_screen_pos, event.end_screen_pos, view.aspect)
-            self.angle.value = float(np.clip(angle + swept, -180.0, 180.0))
+            # Setting the slider previews the pose at once (viser calls its callback).
+            self._in_background(lambda turned: setattr(self.angle, "value", turned),
+                                float(np.clip(angle + swept, -180.0, 180.0)))
 
     def _finish_stroke(self, rays: list[tuple[np.ndarray, np.ndarray]]) -> None:
         erase = self.tool.value == "erase"
@@ -412,13 +435,12 @@ class StudioApp:
         on_source = pick_face(source_mesh.vertices + offset, source_mesh.faces, origin, direction)
         on_target = pick_face(target_mesh.vertices, target_mesh.faces, origin, direction)
         if on_source and (on_target is None or on_source.distance < on_target.distance):
-            self.pending_source_vertex = nearest_corner(source_mesh.vertices + offset,
-                                                        source_mesh.faces, on_source)
-            self.status.content = (f"source vertex {self.pending_source_vertex}: now click the "
-                                   "target vertex it matches")
-        elif on_target and self.pending_source_vertex is not None:
+            vertex = nearest_corner(source_mesh.vertices + offset, source_mesh.faces, on_source)
+            self.pending_source_vertex = (layer, vertex)
+            self.status.content = f"source vertex {vertex}: now click the target vertex it matches"
+        elif on_target and self.pending_source_vertex and self.pending_source_vertex[0] == layer:
             target_vertex = nearest_corner(target_mesh.vertices, target_mesh.faces, on_target)
-            edit = self.model.add_marker(layer, self.pending_source_vertex, target_vertex)
+            edit = self.model.add_marker(layer, self.pending_source_vertex[1], target_vertex)
             self.pending_source_vertex = None
             self.refresh()
             self.status.content = f"marker pair added to `{edit.node_id}`"
@@ -498,15 +520,16 @@ class StudioApp:
     def _play(self) -> None:
         """Advance the frame while "play" is ticked, at the animation's frame rate."""
         while not self.stopped.is_set():
-            animation = self.model.animation()
-            fps = float(getattr(animation, "fps", 24.0)) or 24.0
-            if self.playing.value:
-                try:
-                    with self.model.lock:
+            fps = 24.0
+            try:
+                with self.model.lock:
+                    animation = self.model.animation()
+                    fps = float(getattr(animation, "fps", fps)) or fps
+                    if self.playing.value:
                         # Assigning the slider calls its update callback, which shows the frame.
                         self.frame_slider.value = (self.frame + 1) % len(animation.frames)
-                except Exception:  # the player must outlive a failed run; the status tells
-                    traceback.print_exc()
+            except Exception:  # the player must outlive a failed run; the status tells
+                traceback.print_exc()
             self.stopped.wait(1.0 / fps)
 
     def stop(self) -> None:

@@ -176,7 +176,7 @@ def rewired(graph: Graph, old: str, new: str | None) -> dict[str, NodeSpec]:
 
 def private_nodes(graph: Graph, layer_node: str) -> set[str]:
     """The nodes that go when a layer goes: the layer node, what feeds it and nothing
-    else that stays, and the sinks (pictures, savers) that read only those.
+    else that stays, and the sinks (pictures, savers) that read any of those.
 
     The layers below (the layer's ``base`` and what feeds it) are never among
     them. Call on the graph after the layer node's readers were rewired.
@@ -190,7 +190,9 @@ def private_nodes(graph: Graph, layer_node: str) -> set[str]:
     needed = set()
     for reader in outside_readers - sinks:
         needed |= nx.ancestors(dag, reader)
-    return (candidates - needed) | sinks
+    gone = candidates - needed
+    # A sink goes with any of its inputs (it could not run without it), and only then.
+    return gone | {sink for sink in sinks if any(node in gone for node in dag.predecessors(sink))}
 
 
 def unused_name(graph: Graph, stem: str, suffixes: tuple[str, ...]) -> str:

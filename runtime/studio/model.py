@@ -18,6 +18,7 @@ the rotations into the result's transfer.
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -202,6 +203,16 @@ def view_matrix(view_rotation: Any) -> np.ndarray:
     return view
 
 
+def locked(method: Callable[..., Any]) -> Callable[..., Any]:
+    """A StudioModel method run holding the model's lock: viser calls back from a pool of
+    threads, and an edit in one must not change the graph under a read in another."""
+    @functools.wraps(method)
+    def with_lock(self: StudioModel, *args: Any, **kwargs: Any) -> Any:
+        with self.lock:
+            return method(self, *args, **kwargs)
+    return with_lock
+
+
 class StudioModel:
     """The studio's state without a browser: a session, its layers and the last run.
 
@@ -310,6 +321,7 @@ class StudioModel:
         """The result animation (``frames``, ``fps``, ``reference``)."""
         return self.value(self.result_ref)
 
+    @locked
     def chain(self, layer: str, *needs: str) -> LayerChain:
         """A layer's chain, checked to have the named parts.
 
@@ -326,6 +338,7 @@ class StudioModel:
             raise ValueError(f"layer {layer!r} has no {', '.join(missing)} in this graph")
         return chain
 
+    @locked
     def labels(self, overlay: str, layer: str) -> np.ndarray:
         """A label per target face for an overlay (see :data:`OVERLAYS`); -1 is uncoloured.
 
@@ -355,36 +368,43 @@ class StudioModel:
         return heat_labels(relative(partition.flexibility)) if overlay == "indicator" \
             else part_labels(partition.parts)
 
+    @locked
     def param(self, node_id: str, name: str) -> Any:
         """A node's parameter, its type's default when the graph does not set it."""
         spec = self.graph.nodes[node_id]
         return spec.params.get(name, registry.get(spec.type).params[name].default)
 
+    @locked
     def layer_settings(self, layer: str) -> dict[str, Any]:
         """The layer node's mode (its type), start frame and speed."""
         node = self.chain(layer, "layer_node").layer_node
         return {"mode": self.graph.nodes[node].type, "start": self.param(node, "start"),
                 "speed": self.param(node, "speed")}
 
+    @locked
     def source_animation(self, layer: str) -> Any:
         """The animation a layer takes its motion from."""
         return self.value(self.chain(layer, "source").source)
 
+    @locked
     def source_indicator(self, layer: str) -> np.ndarray | None:
         """The flexibility of the layer's source faces (where markers matter), or None."""
         chain = self.chain(layer)
         return None if chain.indicator is None else self.value(chain.indicator)
 
+    @locked
     def source_frame(self, layer: str, frame: int) -> int:
         """The source frame the layer plays at the result's ``frame``."""
         node = self.chain(layer, "layer_node").layer_node
         return layer_frame(frame, self.source_animation(layer).n_frames, self.param(node, "start"),
                            self.param(node, "speed"), self.param(node, "wrap"))
 
+    @locked
     def markers(self, layer: str) -> np.ndarray:
         """(p, 2) int array, the layer's (source vertex, target vertex) pairs."""
         return np.asarray(self.value(self.chain(layer, "markers").markers), dtype=np.int64)
 
+    @locked
     def source_candidates(self) -> list[str]:
         """Nodes a new layer can take its source from: those giving an animation and its
         mesh (the graph's loaders and creatures)."""
@@ -724,9 +744,18 @@ class StudioModel:
                 self.graph.nodes[spec.id] = spec
             frame_node = f"{TRANSIENT_PREFIX}pose_frame"
             start = time.perf_counter()
-            result = self.session.run([frame_node])
-            if result.failures:
-                raise ValueError(f"the pose could not be solved: {result.failures[0]}")
+            # A preview the graph's checks refuse (an angle beyond the pose node's range)
+            # or that fails must not stay in the graph: every later run would refuse it.
+            try:
+                problems = graph_problems(self.graph)
+                if problems:
+                    raise ValueError(str(GraphError(problems)))
+                result = self.session.run([frame_node])
+                if result.failures:
+                    raise ValueError(f"the pose could not be solved: {result.failures[0]}")
+            except ValueError:
+                self.discard_pose()
+                raise
             self.pose_faces = part_faces
             self.last_preview = (result, time.perf_counter() - start)
             return result[frame_node].frames[0]
@@ -780,11 +809,19 @@ class StudioModel:
         Raises
         ------
         ValueError
-            the name is outside the folder or not a ``.json`` name.
+            the name is not a ``.json`` name directly in the folder, or writing failed.
         """
-        path = inside_folder(Path(self.graph.base_dir), name)
+        folder = Path(self.graph.base_dir)
+        path = inside_folder(folder, name)
+        # The graph's relative file paths are relative to its folder: a graph saved
+        # elsewhere, even in a subfolder, would point at files that are not there.
+        if path.parent != folder.resolve():
+            raise ValueError(f"save the graph directly in its folder, not in {path.parent}")
         with self.lock:
-            save_graph(self.saved_graph(), path)
+            try:
+                save_graph(self.saved_graph(), path)
+            except OSError as error:
+                raise ValueError(f"could not write {path.name}: {error}") from error
         return path
 
     def export(self, name: str) -> Edit:

@@ -50,8 +50,10 @@ def pick_face(vertices: np.ndarray, faces: np.ndarray, origin: Sequence[float],
     edge1, edge2 = v1 - v0, v2 - v0
     p = np.cross(direction, edge2)
     det = np.einsum("ij,ij->i", edge1, p)
-    # Degenerate faces and faces edge-on to the ray have det ~ 0; they cannot be hit.
-    usable = np.abs(det) > 1e-12
+    # Degenerate faces and faces edge-on to the ray have det ~ 0 relative to their edges'
+    # size (whatever the mesh's units); they cannot be hit.
+    scale = np.linalg.norm(edge1, axis=1) * np.linalg.norm(edge2, axis=1)
+    usable = np.abs(det) > 1e-12 * scale
     inv = np.divide(1.0, det, out=np.zeros_like(det), where=usable)
     s = origin - v0
     u = np.einsum("ij,ij->i", s, p) * inv
@@ -210,8 +212,10 @@ class View:
 
 
 # Cells of the depth test: the median face's size on screen, but no smaller than
-# this fraction of the canvas height (the buffer's size stays bounded).
+# this fraction of the canvas height, and no more cells than this in all (a
+# canvas of any shape: the aspect comes from the browser).
 SMALLEST_DEPTH_CELL = 1 / 1024
+MOST_DEPTH_CELLS = 1 << 22
 # Where a face writes its depth: the barycentric lattice of thirds (corners, edge
 # thirds, centroid), so that a face up to about three cells wide leaves no hole.
 _LATTICE = np.array([(i, j, 3 - i - j) for i in range(4) for j in range(4 - i)]) / 3.0
@@ -252,7 +256,8 @@ def unoccluded(vertices: np.ndarray, faces: np.ndarray, view: View,
     # Screen x is scaled by the aspect so that cells are square on the canvas.
     scale = np.array([view.aspect, 1.0])
     extent = np.ptp(corners_screen[in_front] * scale, axis=1).max(axis=1)
-    cell = max(float(np.median(extent)), SMALLEST_DEPTH_CELL)
+    cell = max(float(np.median(extent)), SMALLEST_DEPTH_CELL,
+               np.sqrt(max(view.aspect, 1.0) / MOST_DEPTH_CELLS))
     columns = int(np.ceil(view.aspect / cell)) + 1
 
     rows = int(np.ceil(1.0 / cell)) + 1
