@@ -625,84 +625,90 @@ def browser_page():
             browser.close()
 
 
-def test_painting_in_the_browser_recomputes_downstream_and_replays(browser_page, tmp_path):
+@pytest.fixture
+def served_monster(browser_page, tmp_path):
+    """The studio on a copy of monster.json, open in the browser page, playback held so
+    that pictures compare; yields (app, page, the camera the page reported)."""
     from animsynth.runtime.studio import serve
 
     load_plugins()
     shutil.copy(MONSTER, tmp_path / "monster.json")
     app = serve(Session(load_graph(tmp_path / "monster.json"), cache_dir=False), port=18765)
     try:
-        page = browser_page
-        page.goto(f"http://127.0.0.1:{app.port}/")
+        browser_page.goto(f"http://127.0.0.1:{app.port}/")
         # Pixels are computed from the camera the page reports: wait until it reports the
         # studio's framing, not the default it starts with.
         assert wait_for(lambda: any(np.allclose(c.camera.position, app.server.initial_camera.position,
                                                 atol=1e-3) for c in app.server.get_clients().values())), \
             "the page never reported the studio's camera"
-        app.playing.value = False  # hold one frame so the canvas can be compared
-        app.tool.value, app.radius.value = "erase", 0.8
-        camera = next(iter(app.server.get_clients().values())).camera
-        model = app.model
-        before = model.graph.nodes["wings_scribble"].to_json()
-        frames_before = model.animation().frames.copy()
-        canvas = page.locator("canvas[data-engine]")
-        page.wait_for_timeout(1000)  # let the meshes arrive and draw
-        shot_before = canvas.screenshot(path=str(tmp_path / "before.png"))
-
-        x, y = to_pixels(camera, np.array([-0.1, 1.55, 0.85]))  # the left wing's sphere
-        page.mouse.click(x, y)
-        assert wait_for(lambda: "erased" in app.status.content), "the click did not paint"
-        assert model.graph.nodes["wings_scribble"].to_json() != before
-
-        computed = {n for n, s in model.last.statuses.items() if s == "computed"}
-        assert "animation" in computed
-        assert computed <= nx.descendants(model.graph.dag, "wings_scribble") | {"wings_scribble"}
-        assert not np.allclose(model.animation().frames, frames_before)
-        np.testing.assert_allclose(app.result_handle.vertices,
-                                   model.animation().frames[app.frame], atol=1e-5)
-
-        page.wait_for_timeout(1000)
-        shot_after = canvas.screenshot(path=str(tmp_path / "after.png"))
-        from io import BytesIO
-
-        from PIL import Image
-
-        pixels = [np.asarray(Image.open(BytesIO(shot)).convert("L"), dtype=float)
-                  for shot in (shot_before, shot_after)]
-        assert pixels[1].std() > 5, "the canvas is blank"
-        assert np.abs(pixels[1] - pixels[0]).max() > 50, "the picture did not change"
-
-        # A drag along the front left leg paints the legs layer: one stroke, one run.
-        app.layer.value, app.tool.value, app.radius.value = "legs_scribble", "paint", 0.12
-        legs_before = model.graph.nodes["legs_scribble"].to_json()
-        # Few pointer moves: a software-rendering browser takes most of a second for each.
-        path = [to_pixels(camera, np.array([0.42, y, 0.32])) for y in np.linspace(0.25, 0.9, 4)]
-        page.mouse.move(*path[0])
-        page.mouse.down()
-        for point in path[1:]:
-            page.mouse.move(*point)
-            page.wait_for_timeout(60)  # viser reports drag moves about 20 times a second
-        page.mouse.up()
-        assert wait_for(lambda: "painted" in app.status.content), "the drag did not paint"
-        assert model.graph.nodes["legs_scribble"].to_json() != legs_before
-        computed = {n for n, s in model.last.statuses.items() if s == "computed"}
-        assert computed <= nx.descendants(model.graph.dag, "legs_scribble") | {"legs_scribble"}
-
-        # The README's pictures: the scribbles with the result, then the partition overlay.
-        page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
-        # They go to docs/ when ANIMSYNTH_WRITE_DOCS=1, so that a plain test run leaves the
-        # checkout as it was.
-        pictures = DOCS if os.environ.get("ANIMSYNTH_WRITE_DOCS") == "1" else tmp_path
-        page.wait_for_timeout(1000)
-        page.screenshot(path=str(pictures / "studio-scribbles.png"))
-        app.overlay.value = "partitions"
-        page.wait_for_timeout(1000)
-        page.screenshot(path=str(pictures / "studio-partitions.png"))
-        for name in ("studio-scribbles.png", "studio-partitions.png"):
-            grey = np.asarray(Image.open(pictures / name).convert("L"), dtype=float)
-            assert grey.std() > 5, f"{name} is blank"
+        app.playing.value = False
+        yield app, browser_page, next(iter(app.server.get_clients().values())).camera
     finally:
         app.stop()
+
+
+def test_painting_in_the_browser_recomputes_downstream_and_replays(served_monster, tmp_path):
+    app, page, camera = served_monster
+    app.tool.value, app.radius.value = "erase", 0.8
+    model = app.model
+    before = model.graph.nodes["wings_scribble"].to_json()
+    frames_before = model.animation().frames.copy()
+    canvas = page.locator("canvas[data-engine]")
+    page.wait_for_timeout(1000)  # let the meshes arrive and draw
+    shot_before = canvas.screenshot(path=str(tmp_path / "before.png"))
+
+    x, y = to_pixels(camera, np.array([-0.1, 1.55, 0.85]))  # the left wing's sphere
+    page.mouse.click(x, y)
+    assert wait_for(lambda: "erased" in app.status.content), "the click did not paint"
+    assert model.graph.nodes["wings_scribble"].to_json() != before
+
+    computed = {n for n, s in model.last.statuses.items() if s == "computed"}
+    assert "animation" in computed
+    assert computed <= nx.descendants(model.graph.dag, "wings_scribble") | {"wings_scribble"}
+    assert not np.allclose(model.animation().frames, frames_before)
+    np.testing.assert_allclose(app.result_handle.vertices,
+                               model.animation().frames[app.frame], atol=1e-5)
+
+    page.wait_for_timeout(1000)
+    shot_after = canvas.screenshot(path=str(tmp_path / "after.png"))
+    from io import BytesIO
+
+    from PIL import Image
+
+    pixels = [np.asarray(Image.open(BytesIO(shot)).convert("L"), dtype=float)
+              for shot in (shot_before, shot_after)]
+    assert pixels[1].std() > 5, "the canvas is blank"
+    assert np.abs(pixels[1] - pixels[0]).max() > 50, "the picture did not change"
+
+    # A drag along the front left leg paints the legs layer: one stroke, one run.
+    app.layer.value, app.tool.value, app.radius.value = "legs_scribble", "paint", 0.12
+    legs_before = model.graph.nodes["legs_scribble"].to_json()
+    # Few pointer moves: a software-rendering browser takes most of a second for each.
+    path = [to_pixels(camera, np.array([0.42, y, 0.32])) for y in np.linspace(0.25, 0.9, 4)]
+    page.mouse.move(*path[0])
+    page.mouse.down()
+    for point in path[1:]:
+        page.mouse.move(*point)
+        page.wait_for_timeout(60)  # viser reports drag moves about 20 times a second
+    page.mouse.up()
+    assert wait_for(lambda: "painted" in app.status.content), "the drag did not paint"
+    assert model.graph.nodes["legs_scribble"].to_json() != legs_before
+    computed = {n for n, s in model.last.statuses.items() if s == "computed"}
+    assert computed <= nx.descendants(model.graph.dag, "legs_scribble") | {"legs_scribble"}
+
+    # The README's pictures: the scribbles with the result, then the partition overlay.
+    page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
+    # They go to docs/ when ANIMSYNTH_WRITE_DOCS=1, so that a plain test run leaves the
+    # checkout as it was.
+    pictures = DOCS if os.environ.get("ANIMSYNTH_WRITE_DOCS") == "1" else tmp_path
+    page.wait_for_timeout(1000)
+    page.screenshot(path=str(pictures / "studio-scribbles.png"))
+    app.overlay.value = "partitions"
+    page.wait_for_timeout(1000)
+    page.screenshot(path=str(pictures / "studio-partitions.png"))
+    for name in ("studio-scribbles.png", "studio-partitions.png"):
+        grey = np.asarray(Image.open(pictures / name).convert("L"), dtype=float)
+        assert grey.std() > 5, f"{name} is blank"
 
 
 def frontmost(points: np.ndarray, camera) -> int:
@@ -713,60 +719,47 @@ def frontmost(points: np.ndarray, camera) -> int:
     return int(np.argmin(points @ forward))
 
 
-def test_markers_and_a_pose_edit_by_clicks_in_the_browser(browser_page, tmp_path):
-    from animsynth.runtime.studio import serve
+def test_markers_and_a_pose_edit_by_clicks_in_the_browser(served_monster):
+    app, page, camera = served_monster
+    model = app.model
+    page.wait_for_timeout(1000)
 
-    load_plugins()
-    shutil.copy(MONSTER, tmp_path / "monster.json")
-    app = serve(Session(load_graph(tmp_path / "monster.json"), cache_dir=False), port=18766)
-    try:
-        page = browser_page
-        page.goto(f"http://127.0.0.1:{app.port}/")
-        assert wait_for(lambda: any(np.allclose(c.camera.position, app.server.initial_camera.position,
-                                                atol=1e-3) for c in app.server.get_clients().values()))
-        app.playing.value = False
-        camera = next(iter(app.server.get_clients().values())).camera
-        model = app.model
-        page.wait_for_timeout(1000)
+    # A marker pair: a vertex of the legs' source (drawn at rest in the row below), then
+    # one of the target.
+    app.layer.value, app.tool.value = "legs_scribble", "markers"
+    page.wait_for_timeout(500)
+    source = model.value(model.chain("legs_scribble", "source_mesh").source_mesh)
+    on_screen = source.vertices + app.source_offsets()["legs_scribble"]
+    pairs_before = len(model.markers("legs_scribble"))
+    page.mouse.click(*to_pixels(camera, on_screen[frontmost(on_screen, camera)]))
+    assert wait_for(lambda: "source vertex" in app.status.content), app.status.content
+    target = model.target_mesh().vertices
+    page.mouse.click(*to_pixels(camera, target[frontmost(target, camera)]))
+    assert wait_for(lambda: "marker pair added" in app.status.content), app.status.content
+    assert len(model.markers("legs_scribble")) == pairs_before + 1
+    assert model.graph.nodes["legs_markers"].type == "load_markers"
 
-        # A marker pair: a vertex of the legs' source (drawn at rest in the row below), then
-        # one of the target.
-        app.layer.value, app.tool.value = "legs_scribble", "markers"
-        page.wait_for_timeout(500)
-        source = model.value(model.chain("legs_scribble", "source_mesh").source_mesh)
-        on_screen = source.vertices + app.source_offsets()["legs_scribble"]
-        pairs_before = len(model.markers("legs_scribble"))
-        page.mouse.click(*to_pixels(camera, on_screen[frontmost(on_screen, camera)]))
-        assert wait_for(lambda: "source vertex" in app.status.content), app.status.content
-        target = model.target_mesh().vertices
-        page.mouse.click(*to_pixels(camera, target[frontmost(target, camera)]))
-        assert wait_for(lambda: "marker pair added" in app.status.content), app.status.content
-        assert len(model.markers("legs_scribble")) == pairs_before + 1
-        assert model.graph.nodes["legs_markers"].type == "load_markers"
-
-        # A pose edit: click the front of the front left leg, turn it, commit it.
-        app.tool.value = "pose"
-        page.wait_for_timeout(500)
-        mesh = model.target_mesh()
-        parts = model.value("legs_partition").parts
-        leg = brush_faces(mesh.vertices, mesh.faces, [0.42, 0.4, 0.2], 0.3)
-        part = np.bincount(parts[leg][parts[leg] >= 0]).argmax()
-        faces = np.flatnonzero(parts == part)
-        centroids = face_centroids(mesh.vertices, mesh.faces[faces])
-        page.mouse.click(*to_pixels(camera, centroids[frontmost(centroids, camera)]))
-        assert wait_for(lambda: "pose:" in app.status.content), app.status.content
-        app.angle.value = 40.0
-        assert wait_for(lambda: "40 degrees" in app.status.content), app.status.content
-        shown = np.asarray(app.result_handle.vertices)
-        assert not np.allclose(shown, model.animation().frames[app.frame], atol=1e-3)
-        page.get_by_role("button", name="commit pose").click()
-        assert wait_for(lambda: "pose committed" in app.status.content), app.status.content
-        rotations = model.graph.nodes[model.result_node].inputs["rotations"]
-        assert model.graph.nodes[rotations].type == "pose"
-        # The committed result shows, on its frame, what the preview showed.
-        np.testing.assert_allclose(model.animation().frames[app.frame], shown, atol=1e-4)
-    finally:
-        app.stop()
+    # A pose edit: click the front of the front left leg, turn it, commit it.
+    app.tool.value = "pose"
+    page.wait_for_timeout(500)
+    mesh = model.target_mesh()
+    parts = model.value("legs_partition").parts
+    leg = brush_faces(mesh.vertices, mesh.faces, [0.42, 0.4, 0.2], 0.3)
+    part = np.bincount(parts[leg][parts[leg] >= 0]).argmax()
+    faces = np.flatnonzero(parts == part)
+    centroids = face_centroids(mesh.vertices, mesh.faces[faces])
+    page.mouse.click(*to_pixels(camera, centroids[frontmost(centroids, camera)]))
+    assert wait_for(lambda: "pose:" in app.status.content), app.status.content
+    app.angle.value = 40.0
+    assert wait_for(lambda: "40 degrees" in app.status.content), app.status.content
+    shown = np.asarray(app.result_handle.vertices)
+    assert not np.allclose(shown, model.animation().frames[app.frame], atol=1e-3)
+    page.get_by_role("button", name="commit pose").click()
+    assert wait_for(lambda: "pose committed" in app.status.content), app.status.content
+    rotations = model.graph.nodes[model.result_node].inputs["rotations"]
+    assert model.graph.nodes[rotations].type == "pose"
+    # The committed result shows, on its frame, what the preview showed.
+    np.testing.assert_allclose(model.animation().frames[app.frame], shown, atol=1e-4)
 
 
 def test_removing_a_layer_keeps_the_pictures_whose_inputs_stay(tmp_path):
