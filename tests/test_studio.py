@@ -779,3 +779,32 @@ def test_removing_a_layer_keeps_the_pictures_whose_inputs_stay(tmp_path):
             assert any(OutputRef.parse(ref).node in removed for ref in spec.inputs.values()), node
     kept_pictures = {n for n in model.graph.nodes if model.graph.nodes[n].type.startswith("render_")}
     assert {"bird_indicator_picture", "warp_picture"} <= kept_pictures
+
+
+def test_the_studios_geometry_agrees_with_the_nodes_kernels():
+    # runtime/ may not import the geometry of nodes/, so the studio has its own small
+    # copies of a few rules; they must say what the nodes say.
+    from animsynth.nodes import mesh as node_mesh
+    from animsynth.nodes.interpolate import layer_times
+    from animsynth.nodes.rotations import matrices_from_quaternions
+    from animsynth.nodes.scribble import faces_in_spheres, faces_near_polyline
+
+    rng = np.random.default_rng(3)
+    vertices, faces = grid(6)
+    vertices = vertices + 0.2 * rng.normal(size=vertices.shape)
+    centroids = node_mesh.face_centroids(vertices, faces)
+    np.testing.assert_allclose(face_centroids(vertices, faces), centroids)
+    centre, radius = np.array([2.0, 3.0, 0.1]), 1.3
+    np.testing.assert_array_equal(brush_faces(vertices, faces, centre, radius),
+                                  np.flatnonzero(faces_in_spheres(centroids, centre[None], [radius])))
+    start, end = np.array([0.5, 0.5, 0.0]), np.array([5.0, 2.0, 0.3])
+    np.testing.assert_array_equal(swept_faces(vertices, faces, start, end, 0.7),
+                                  np.flatnonzero(faces_near_polyline(centroids, [start, end], 0.7)))
+    quaternion = rng.normal(size=4)
+    np.testing.assert_allclose(quaternion_matrix(quaternion), matrices_from_quaternions(
+        quaternion / np.linalg.norm(quaternion)), atol=1e-12)
+    for n_layer, start_frame, speed, wrap in ((10, 0, 1.0, "clamp"), (7, 3, 0.5, "clamp"),
+                                              (5, 2, 1.5, "loop"), (4, 0, 0.3, "loop")):
+        _, lower, _, _ = layer_times(30, n_layer, start_frame, speed, wrap)
+        shown = [layer_frame(t, n_layer, start_frame, speed, wrap) for t in range(30)]
+        np.testing.assert_array_equal(shown, lower)
