@@ -92,6 +92,7 @@ class ColouredMesh:
             handle.vertices = vertices[used].astype(np.float32)
 
     def remove(self) -> None:
+        """Take the mesh's sub-meshes out of the scene."""
         for _, handle in self.groups:
             handle.remove()
 

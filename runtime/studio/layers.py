@@ -120,6 +120,7 @@ class LayerChain:
 
     @property
     def markers_node(self) -> str | None:
+        """The id of the node giving the layer's markers, or None when it has none."""
         return node_of(self.markers)
 
 

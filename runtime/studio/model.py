@@ -70,7 +70,18 @@ ROTATION_TOLERANCE = 1e-6
 
 
 def painted(mask: np.ndarray, brushed: np.ndarray, erase: bool) -> np.ndarray:
-    """A scribble mask with the brushed face ids added (or removed when ``erase``)."""
+    """A scribble mask with the brushed face ids added (or removed when ``erase``).
+
+    Parameters
+    ----------
+    mask : (m,) bool array, the scribble
+    brushed : (k,) int array of face ids
+    erase : bool
+
+    Returns
+    -------
+    (m,) bool array, a new one
+    """
     result = np.asarray(mask, dtype=bool).copy()
     result[brushed] = not erase
     return result
@@ -181,7 +192,22 @@ def finite_number(value: Any, name: str) -> float:
 
 
 def face_ids(faces: Any, n_faces: int) -> np.ndarray:
-    """Face ids as a (k,) int64 array, each in [0, n_faces); ValueError otherwise."""
+    """Face ids from the page, checked.
+
+    Parameters
+    ----------
+    faces : anything array-like; a 1-D sequence of integers is accepted
+    n_faces : int, the target's face count
+
+    Returns
+    -------
+    (k,) int64 array, each in [0, n_faces)
+
+    Raises
+    ------
+    ValueError
+        not a 1-D sequence of integers, or an id out of range.
+    """
     ids = np.asarray(faces)
     if ids.size == 0:
         return np.zeros(0, dtype=np.int64)
@@ -254,6 +280,7 @@ class StudioModel:
 
     @property
     def result_node(self) -> str:
+        """The id of the transfer node that makes the result animation."""
         return str(node_of(self.result_ref))
 
     # -- running ----------------------------------------------------------------------

@@ -26,7 +26,17 @@ HEAT_OVERLAYS = ("weights", "indicator")
 
 def layer_labels(n_faces: int, masks: Sequence[np.ndarray]) -> np.ndarray:
     """A layer index per face, -1 where no mask marks it; later layers win overlaps,
-    as later layers are blended over earlier ones."""
+    as later layers are blended over earlier ones.
+
+    Parameters
+    ----------
+    n_faces : int, m
+    masks : (m,) bool arrays, one per layer, in layer order
+
+    Returns
+    -------
+    (m,) int64 array
+    """
     labels = np.full(n_faces, -1, dtype=np.int64)
     for index, mask in enumerate(masks):
         labels[np.asarray(mask, dtype=bool)] = index
@@ -34,10 +44,19 @@ def layer_labels(n_faces: int, masks: Sequence[np.ndarray]) -> np.ndarray:
 
 
 def heat_labels(values: np.ndarray, bins: int = HEAT_BINS) -> np.ndarray:
-    """Values in [0, 1] quantized to ``bins`` labels 0..bins-1 (the view colours by label)."""
+    """Values in [0, 1] quantized to ``bins`` labels 0..bins-1 (the view colours by label).
+
+    Parameters
+    ----------
+    values : (m,) float array; NaN counts as 0, values outside [0, 1] are clipped
+    bins : int
+
+    Returns
+    -------
+    (m,) int64 array
+    """
     clipped = np.clip(np.nan_to_num(np.asarray(values, dtype=np.float64)), 0.0, 1.0)
     return np.minimum((clipped * bins).astype(np.int64), bins - 1)
-
 
 
 def relative(values: np.ndarray, percentile: float = 95.0) -> np.ndarray:
@@ -86,7 +105,16 @@ def label_colour(overlay: str, label: int) -> tuple[int, int, int]:
 
 
 def face_groups(labels: np.ndarray) -> dict[int, np.ndarray]:
-    """Face ids per label, labels in increasing order."""
+    """Face ids per label, labels in increasing order.
+
+    Parameters
+    ----------
+    labels : (m,) int array, a label per face
+
+    Returns
+    -------
+    dict from each label present to the (k,) int64 array of its face ids
+    """
     return {int(label): np.flatnonzero(labels == label) for label in np.unique(labels)}
 
 

@@ -69,7 +69,18 @@ def pick_face(vertices: np.ndarray, faces: np.ndarray, origin: Sequence[float],
 
 
 def nearest_corner(vertices: np.ndarray, faces: np.ndarray, hit: Hit) -> int:
-    """The vertex of the hit face nearest the hit point: what a click on a mesh marks."""
+    """The vertex of the hit face nearest the hit point: what a click on a mesh marks.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+    hit : where a ray met the mesh (:func:`pick_face`)
+
+    Returns
+    -------
+    int, a vertex id
+    """
     corners = faces[hit.face]
     return int(corners[np.argmin(np.linalg.norm(vertices[corners] - hit.point, axis=1))])
 
@@ -85,6 +96,17 @@ def brush_faces(vertices: np.ndarray, faces: np.ndarray, center: Sequence[float]
 
     This is the scribble node's own rule for spheres, so a brush dab selects
     what a sphere of the same size in the graph file would.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+    center : (3,) point
+    radius : float
+
+    Returns
+    -------
+    (k,) int64 array, sorted face ids
     """
     return swept_faces(vertices, faces, center, center, radius)
 
@@ -107,6 +129,10 @@ def swept_faces(vertices: np.ndarray, faces: np.ndarray, start: Sequence[float],
     faces : (m, 3) int array
     start, end : (3,) points
     radius : float
+
+    Returns
+    -------
+    (k,) int64 array, sorted face ids
     """
     start, end = np.asarray(start, dtype=np.float64), np.asarray(end, dtype=np.float64)
     offsets = face_centroids(vertices, faces) - start
