@@ -390,11 +390,51 @@ def test_the_indicator_and_partition_overlays_follow_the_layers_partition(studio
         studio.labels("sparkles", "legs_scribble")
 
 
+def test_the_selection_and_weights_overlays_show_the_layers_values(studio):
+    chain = studio.chains["legs_scribble"]
+    selection = np.asarray(studio.value(chain.selection), dtype=bool)
+    assert selection.any() and not selection.all()
+    np.testing.assert_array_equal(studio.labels("selection", "legs_scribble"),
+                                  np.where(selection, studio.layers.index("legs_scribble"), -1))
+    weights = studio.value(chain.weights)
+    labels = studio.labels("weights", "legs_scribble")
+    np.testing.assert_array_equal(labels, heat_labels(weights))
+    assert labels.min() == 0 and labels.max() == 7  # 0 and 1 both occur: the map spans its colours
+
+
 def test_sources_play_with_their_layer_and_show_their_indicator(studio):
     source = studio.source_animation("wings_scribble")
     assert source.reference.n_faces == len(studio.source_indicator("wings_scribble"))
     assert studio.source_frame("wings_scribble", 7) == min(7, source.n_frames - 1)
     assert set(studio.source_candidates()) >= {"monster", "wings_source", "legs_source"}
+    # With a later start and half speed, the source shows what the blend node plays.
+    settings = studio.layer_settings("wings_scribble")
+    studio.set_layer("wings_scribble", start=3, speed=0.5)
+    try:
+        for frame in (0, 3, 8, 40):
+            assert studio.source_frame("wings_scribble", frame) == layer_frame(
+                frame, source.n_frames, 3, 0.5, studio.param("wings", "wrap"))
+        assert studio.source_frame("wings_scribble", 8) == 2
+    finally:
+        studio.set_layer("wings_scribble", start=settings["start"], speed=settings["speed"])
+
+
+def test_an_edit_whose_run_fails_is_undone(studio, monkeypatch):
+    from animsynth.graph import registry
+    from animsynth.nodes.errors import InvalidInput
+
+    before = studio.graph.to_json()
+    frames = studio.animation().frames.copy()
+
+    def failing(self, ctx, **inputs):
+        raise InvalidInput("this selection cannot be made")
+
+    monkeypatch.setattr(registry.get("select"), "compute", failing)
+    part = largest_part(studio, "arms_scribble")
+    with pytest.raises(ValueError, match="undone"):
+        studio.paint_faces("arms_scribble", part, erase=bool(studio.value("arms_scribble")[part[0]]))
+    assert studio.graph.to_json() == before
+    np.testing.assert_array_equal(studio.animation().frames, frames)
 
 
 def test_a_marker_edit_changes_only_the_markers_node_and_what_is_downstream(studio):
