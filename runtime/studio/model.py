@@ -272,7 +272,9 @@ class StudioModel:
         """Find the layers, their chains and the result again (after a structural edit)."""
         layers = scribble_nodes(self.graph)
         if not layers:
-            raise GraphError([Problem("(graph)", "it has no scribble node for the studio to edit")])
+            raise GraphError([Problem("(graph)", "it has no scribble node for the studio to edit; "
+                                      "the studio edits layered graphs such as graphs/monster.json "
+                                      "(add a scribble, select, blend_weights and blend chain)")])
         self.result_ref = result_ref(self.graph)
         self.layers = layers
         self.chains: dict[str, LayerChain] = {layer: layer_chain(self.graph, layer)
