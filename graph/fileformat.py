@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 import os
 import re
-import tempfile
+import secrets
 from pathlib import Path
 from typing import Any
 
@@ -75,7 +75,10 @@ def save_graph(graph: Graph, path: str | Path) -> None:
     """Write a graph file atomically (a temp file renamed over the target)."""
     path = Path(path)
     text = json.dumps(graph.to_json(), indent=2) + "\n"
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or ".")
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+    # Mode 0o666 lets the umask decide the permissions, as a plain open() would
+    # (mkstemp's 0o600 would leave a shared graph readable by its owner only).
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as handle:
             handle.write(text)

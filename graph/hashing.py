@@ -20,6 +20,7 @@ import functools
 import glob
 import json
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -141,17 +142,24 @@ def canonical_json(value: Any) -> str:
 _FILE_HASHES: dict[tuple[str, int, int], str] = {}
 
 
+def input_glob(path: str | Path) -> str:
+    """The glob of the files an input path may read: a frame pattern's ``#`` runs become
+    ``*`` (``frame_####.obj`` reads frame_0001.obj ... and frame_reference.obj)."""
+    folder, name = os.path.split(str(path))
+    return os.path.join(folder, re.sub("#+", "*", name))
+
+
 def file_hash(path: str | Path) -> str:
-    """Hex digest of a file's bytes; a folder or glob hashes its sorted files.
+    """Hex digest of a file's bytes; a folder, glob or frame pattern hashes its sorted files.
 
     Raises
     ------
     FileNotFoundError
         when nothing exists there.
     """
-    text = str(path)
+    text = input_glob(path)
     if glob.has_magic(text):
-        return _files_hash(sorted(glob.glob(text)), text)
+        return _files_hash(sorted(glob.glob(text)), str(path))
     path = Path(path)
     if path.is_dir():
         files = sorted(str(p) for p in path.rglob("*") if p.is_file())

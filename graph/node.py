@@ -199,6 +199,17 @@ class Node:
         raise NotImplementedError(f"node type {self.type_id!r} does not define compute")
 
     @classmethod
+    def params_problem(cls, params: dict[str, AnyValue]) -> str | None:
+        """What is wrong with a combination of parameter values, or None.
+
+        Checked before anything runs, after each parameter passed its own
+        checks; ``params`` holds every parameter, defaults included. Node
+        types override it for rules across parameters or about a value's
+        meaning (a file extension no writer knows).
+        """
+        return None
+
+    @classmethod
     def summary(cls) -> str:
         """First line of the class docstring."""
         return (cls.__doc__ or "").strip().split("\n")[0]

@@ -20,6 +20,7 @@ import networkx as nx
 
 from animsynth.graph import registry
 from animsynth.graph.errors import Problem
+from animsynth.graph.hashing import input_glob
 from animsynth.graph.model import ID_PATTERN, Graph, NodeSpec, OutputRef
 from animsynth.graph.node import CACHE_POLICIES
 
@@ -121,6 +122,11 @@ def param_problems(spec: NodeSpec, base_dir: Path, only: str | None = None) -> l
             if param.required and name not in spec.params:
                 problems.append(Problem(f"{where}.{name}", f"required parameter of {spec.type} "
                                         f"is not set ({param.doc})"))
+    if only is None and not problems:
+        values = {name: param.default for name, param in node_type.params.items()}
+        message = node_type.params_problem({**values, **spec.params})
+        if message:
+            problems.append(Problem(where, message))
     return problems
 
 
@@ -128,8 +134,9 @@ def missing_path(value: str, base_dir: Path) -> str | None:
     """Why an input path names nothing (with a close match if there is one), or None."""
     path = Path(value).expanduser()
     path = path if path.is_absolute() else base_dir / path
-    if glob.has_magic(str(path)):
-        return None if glob.glob(str(path)) else f"no file matches {value!r}"
+    pattern = input_glob(path)
+    if glob.has_magic(pattern):
+        return None if glob.glob(pattern) else f"no file matches {value!r}"
     if path.exists():
         return None
     siblings = os.listdir(path.parent) if path.parent.is_dir() else []

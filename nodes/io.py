@@ -15,6 +15,8 @@ from animsynth.nodes.formats import (
     read_animation,
     read_markers,
     read_mesh,
+    unwritable_animation,
+    unwritable_mesh,
     write_animation,
     write_mesh,
 )
@@ -35,7 +37,7 @@ class LoadMesh(Node):
 
 @register
 class LoadAnimation(Node):
-    """Read an animation: NPZ, a folder or glob of OBJ/PLY frames, or a PC2 cache."""
+    """Read an animation: NPZ, .glb, a folder or glob of OBJ/PLY frames, or a PC2/MDD cache."""
 
     type_id = "load_animation"
     outputs = {"animation": Out(types.Animation, doc="reference mesh and frames"),
@@ -64,6 +66,18 @@ class LoadMarkers(Node):
         "path": Param("path", None, doc="text file: 'source_vertex target_vertex' a line"),
         "pairs": Param("list", None, doc="inline pairs [[source, target], ...] instead of a file"),
     }
+
+    @classmethod
+    def params_problem(cls, params):
+        if (params["path"] is None) == (params["pairs"] is None):
+            return "set exactly one of 'path' (a marker file) and 'pairs' (inline pairs)"
+        pairs = params["pairs"]
+        if pairs is not None and not all(
+                isinstance(pair, list) and len(pair) == 2
+                and all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in pair)
+                for pair in pairs):
+            return "pairs must be [source_vertex, target_vertex] lists of non-negative integers"
+        return None
 
     def compute(self, ctx, source, target, path, pairs):
         n_source = None if source is None else source.n_vertices
@@ -112,6 +126,10 @@ class SaveAnimation(Node):
     params = {"path": Param("output_path", doc="file to write; the extension picks the "
                             "format ('frame_####.obj' writes an OBJ per frame)")}
 
+    @classmethod
+    def params_problem(cls, params):
+        return unwritable_animation(params["path"])
+
     def compute(self, ctx, animation, path):
         write_animation(path, animation)
         return path
@@ -119,13 +137,17 @@ class SaveAnimation(Node):
 
 @register
 class SaveMesh(Node):
-    """Write a mesh (OBJ, PLY, OFF, NPZ); with a field, a PLY with blue-to-red face colors."""
+    """Write a mesh (OBJ, PLY, NPZ); with a field, a PLY with blue-to-red face colors."""
 
     type_id = "save_mesh"
     inputs = {"mesh": In(types.Mesh),
               "field": In(types.FaceField, optional=True, doc="values in [0, 1] to color faces")}
     outputs = {"file": Out(types.File, doc="the path written")}
     params = {"path": Param("output_path", doc="file to write")}
+
+    @classmethod
+    def params_problem(cls, params):
+        return unwritable_mesh(params["path"])
 
     def compute(self, ctx, mesh, field, path):
         colors = None if field is None else blue_to_red(field)

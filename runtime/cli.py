@@ -19,6 +19,7 @@ import sys
 import threading
 import time
 import traceback
+import warnings
 from collections.abc import Sequence
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -120,8 +121,14 @@ def _terminate(signum, frame) -> None:
     raise Terminated()
 
 
+def _print_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    # A user reads the message, not the source line that raised it.
+    print(f"animsynth: warning: {message}", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    warnings.showwarning = _print_warning
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminate)
     try:
@@ -155,13 +162,31 @@ def open_session(args) -> Session:
     return Session(graph, cache_dir=cache_dir, name=str(Path(args.graph).resolve()))
 
 
+def writable_file(path: str, what: str) -> Path:
+    """``path`` as a file the command can write later, checked before any work is done.
+
+    Raises
+    ------
+    UsageError
+        its folder is missing or not writable, or it names a folder.
+    """
+    target = Path(path)
+    folder = target.parent if str(target.parent) else Path(".")
+    if target.is_dir() or not folder.is_dir() or not os.access(folder, os.W_OK):
+        raise UsageError(f"{what} {path!r} cannot be written: "
+                         + ("it is a folder" if target.is_dir() else
+                            f"the folder {str(folder)!r} does not exist or is not writable"))
+    return target
+
+
 def command_run(args) -> int:
+    report = writable_file(args.report, "--report") if args.report else None
     session = open_session(args)
     callbacks = [] if args.quiet else [ProgressPrinter(sys.stderr)]
     start = time.perf_counter()
     result = session.run(callbacks=callbacks)
-    if args.report:
-        Path(args.report).write_text(json.dumps(result.report, indent=2) + "\n")
+    if report is not None:
+        report.write_text(json.dumps(result.report, indent=2) + "\n")
     counts = {s: list(result.statuses.values()).count(s)
               for s in ("computed", "cached", "failed", "blocked")}
     if not args.quiet:
@@ -198,7 +223,11 @@ def command_demo(args) -> int:
         raise UsageError(f"the demo graph is missing ({DEMO_GRAPH}); reinstall animsynth "
                          "from its source folder with `pip install -e .`")
     out = Path(args.out).resolve()
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise UsageError(f"--out {args.out!r}: cannot make that folder ({error.strerror or error})") \
+            from None
     graph = load_graph(DEMO_GRAPH)
     written = redirect_outputs(graph, out)
     session = Session(graph, cache_dir=False if args.no_cache else None,

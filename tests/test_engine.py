@@ -410,3 +410,15 @@ def test_the_engine_asks_numpy_for_ordinary_pages_unless_the_user_chose(monkeypa
     assert prefer_small_pages() is False
     monkeypatch.delenv("NUMPY_MADVISE_HUGEPAGE")
     assert prefer_small_pages() is True
+
+
+def test_a_saved_graph_file_has_the_permissions_the_umask_gives(tmp_path):
+    import os
+    import stat
+
+    umask = os.umask(0o022)
+    try:
+        save_graph(Graph(tmp_path), tmp_path / "g.json")
+    finally:
+        os.umask(umask)
+    assert stat.S_IMODE(os.stat(tmp_path / "g.json").st_mode) == 0o644

@@ -492,7 +492,9 @@ def test_sequence_sorted_naturally_and_reference_file_not_a_frame(tmp_path):
         np.testing.assert_allclose(back.reference.vertices, cube().vertices)
     other = Mesh(cube().vertices + 5, cube().faces)
     explicit = read_animation(tmp_path / "walk*.obj", reference=other)
-    assert explicit.n_frames == 4  # walk-reference.obj is a frame when another reference is given
+    # A file named as the reference is the rest pose, never a frame, even beside another one.
+    assert explicit.n_frames == 3
+    np.testing.assert_allclose(explicit.reference.vertices, other.vertices)
 
 
 def test_sequence_frames_must_share_the_reference_connectivity(tmp_path):

@@ -39,13 +39,29 @@ def test_inline_markers_are_checked_against_the_meshes(tmp_path):
     mesh = g.add("mesh", "load_mesh", path="t.obj")
     g.add("good", "load_markers", source=mesh, target=mesh, pairs=[[0, 0], [3, 2]])
     g.add("bad", "load_markers", source=mesh, target=mesh, pairs=[[0, 0], [1, 9]])
-    g.add("neither", "load_markers")
     result = Session(g, cache_dir=False).run()
     np.testing.assert_array_equal(result["good"], [[0, 0], [3, 2]])
     assert result.statuses["bad"] == "failed" and result.failures[0].bad_input
     messages = {f.node_id: str(f) for f in result.failures}
     assert "pairs[1]: target vertex 9 is out of range for 4 vertices" in messages["bad"]
-    assert "set exactly one of 'path' and 'pairs'" in messages["neither"]
+    # What needs no mesh to be found wrong is refused when the node is added, before any run.
+    for params, message in (({}, "set exactly one of 'path'"),
+                            ({"pairs": [[1.5, 4]]}, "non-negative integers"),
+                            ({"pairs": [[True, 4]]}, "non-negative integers"),
+                            ({"pairs": [[0, 1, 2]]}, "non-negative integers")):
+        with pytest.raises(GraphError, match=message):
+            g.add("wrong", "load_markers", **params)
+
+
+def test_output_files_of_unknown_kinds_are_refused_before_any_run(tmp_path):
+    write_mesh(tmp_path / "t.obj", TETRA)
+    g = Graph(tmp_path)
+    mesh = g.add("mesh", "load_mesh", path="t.obj")
+    with pytest.raises(GraphError, match="cannot write meshes as '.off'"):
+        g.add("save", "save_mesh", mesh=mesh, path="out/t.off")
+    g.add("save", "save_mesh", mesh=mesh, path="out/t.ply")
+    with pytest.raises(GraphError, match="render_pair writes .png files, not '.jpg'"):
+        g.add("picture", "render_pair", left=mesh, right=mesh, path="out/pair.jpg")
 
 
 def test_bad_mesh_file_fails_the_loader_with_the_file_and_line(tmp_path):
@@ -78,3 +94,13 @@ def test_transform_scales_rotates_moves_and_keeps_mirrored_faces_outward(tmp_pat
     np.testing.assert_allclose(mirrored.vertices, TETRA.vertices * [-1, 1, 1])
     outward = face_normals(mirrored.vertices, mirrored.faces) * [-1, 1, 1]  # mirrored back
     np.testing.assert_allclose(outward, face_normals(TETRA.vertices, TETRA.faces), atol=1e-12)
+
+
+def test_a_frame_pattern_is_a_valid_input_path(tmp_path):
+    frames = np.stack([TETRA.vertices + i for i in range(3)])
+    write_animation(tmp_path / "seq" / "frame_####.obj", Animation(TETRA, frames))
+    g = Graph(tmp_path)
+    g.add("walk", "load_animation", path="seq/frame_####.obj")
+    assert Session(g, cache_dir=False).run()["walk"].n_frames == 3
+    with pytest.raises(GraphError, match="no file matches"):
+        g.add("none", "load_animation", path="seq/other_####.obj")

@@ -24,8 +24,11 @@ from animsynth.nodes.formats.dispatch import (
     read_animation,
     read_markers,
     read_mesh,
+    unwritable_animation,
+    unwritable_mesh,
     write_animation,
     write_mesh,
 )
 
-__all__ = ["read_animation", "read_markers", "read_mesh", "write_animation", "write_mesh"]
+__all__ = ["read_animation", "read_markers", "read_mesh", "unwritable_animation", "unwritable_mesh",
+           "write_animation", "write_mesh"]

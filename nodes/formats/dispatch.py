@@ -134,7 +134,7 @@ def write_mesh(path: PathLike, mesh: Mesh, face_colors: np.ndarray | None = None
         an unknown extension, colors for a format other than PLY, or an
         unusable mesh; nothing is written.
     """
-    suffix = _suffix(path, (".obj", ".ply", ".npz"), "write meshes as")
+    suffix = _suffix(path, MESH_WRITER_SUFFIXES, "write meshes as")
     if suffix == ".ply":
         write_ply(path, mesh, face_colors)
     elif face_colors is not None:
@@ -143,6 +143,25 @@ def write_mesh(path: PathLike, mesh: Mesh, face_colors: np.ndarray | None = None
         write_obj(path, mesh)
     else:
         write_mesh_npz(path, mesh)
+
+
+MESH_WRITER_SUFFIXES = (".obj", ".ply", ".npz")
+
+
+def unwritable_animation(path: PathLike) -> str | None:
+    """Why no animation writer takes ``path`` (by its extension), or None when one does."""
+    if is_sequence_path(path) or Path(path).suffix.lower() in ANIMATION_WRITERS:
+        return None
+    return (f"cannot write animations as '{Path(path).suffix or 'no extension'}' files (known: "
+            f"{', '.join(ANIMATION_WRITERS)}, or a folder or frame_####.obj pattern)")
+
+
+def unwritable_mesh(path: PathLike) -> str | None:
+    """Why no mesh writer takes ``path`` (by its extension), or None when one does."""
+    if Path(path).suffix.lower() in MESH_WRITER_SUFFIXES:
+        return None
+    return (f"cannot write meshes as '{Path(path).suffix or 'no extension'}' files (known: "
+            f"{', '.join(MESH_WRITER_SUFFIXES)})")
 
 
 def write_animation(path: PathLike, animation: Animation) -> None:

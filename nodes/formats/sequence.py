@@ -74,7 +74,10 @@ def read_sequence(
 
     candidates = _candidates(path)
     reference_mesh, reference_file = _reference(candidates, reference, read_mesh)
-    files = [f for f in candidates if f != reference_file]
+    # A file named as a reference is the rest pose, never a frame, even when another
+    # reference was given.
+    files = [f for f in candidates
+             if f != reference_file and not f.stem.lower().endswith(_REFERENCE)]
     if not files:
         raise InvalidInput(f"{path}: no frame files ({', '.join(MESH_SUFFIXES)}) found")
     if reference_mesh is None:

@@ -9,6 +9,7 @@ message; the file itself says so too (PNG text "Renderer", GIF comment).
 from __future__ import annotations
 
 import logging
+from pathlib import Path
 
 import numpy as np
 
@@ -93,8 +94,22 @@ def partition_labels(partition, n_faces: int) -> tuple[np.ndarray, np.ndarray | 
     return labels, stiff
 
 
+
+class Picture(Node):
+    """What the picture nodes share: the file they write must be of a kind they write."""
+
+    suffixes: tuple[str, ...] = (".png",)
+
+    @classmethod
+    def params_problem(cls, params):
+        suffix = Path(params["path"]).suffix.lower()
+        if suffix not in cls.suffixes:
+            return (f"{cls.type_id} writes {' or '.join(cls.suffixes)} files, not "
+                    f"'{suffix or 'no extension'}'")
+        return None
+
 @register
-class RenderField(Node):
+class RenderField(Picture):
     """Picture of a per-face field as a blue-to-red heat map (indicator, blending weights)."""
 
     type_id = "render_field"
@@ -115,7 +130,7 @@ class RenderField(Node):
 
 
 @register
-class RenderPartition(Node):
+class RenderPartition(Picture):
     """Picture of stiff parts in distinct colours, flexible faces grey, the selection vivid."""
 
     type_id = "render_partition"
@@ -135,7 +150,7 @@ class RenderPartition(Node):
 
 
 @register
-class RenderPair(Node):
+class RenderPair(Picture):
     """Picture of two meshes side by side, e.g. the warped source beside the target."""
 
     type_id = "render_pair"
@@ -157,7 +172,7 @@ class RenderPair(Node):
 
 
 @register
-class RenderFilmstrip(Node):
+class RenderFilmstrip(Picture):
     """Picture of evenly spaced frames of an animation, one camera for all."""
 
     type_id = "render_filmstrip"
@@ -178,10 +193,11 @@ class RenderFilmstrip(Node):
 
 
 @register
-class RenderAnimation(Node):
+class RenderAnimation(Picture):
     """Animated GIF (or MP4, with imageio-ffmpeg) of an animation, one camera for all frames."""
 
     type_id = "render_animation"
+    suffixes = (".gif", ".mp4")
     inputs = {"animation": In(types.Animation)}
     outputs = {"file": Out(types.File, doc="the GIF or MP4 written")}
     params = {
