@@ -203,3 +203,14 @@ def test_bench_measures_a_size_and_writes_the_json_outside_checks_read(tmp_path)
     assert 0 < dino["peak_rss_mb"] < 24 * 1024
     # The table beside the paper's: the paper's Dino blending time is printed with ours.
     assert "dino" in run.stdout and "1.063" in run.stdout
+
+
+def test_unwritable_report_or_demo_folder_is_one_message_and_exit_2(graph_file, tmp_path):
+    run = animsynth("run", str(graph_file), "--no-cache", "--report", str(tmp_path / "no" / "r.json"),
+                    cwd=tmp_path)
+    assert run.returncode == 2 and "Traceback" not in run.stderr
+    assert "--report" in run.stderr and "does not exist" in run.stderr
+    assert not (tmp_path / "out" / "y.txt").exists()  # refused before anything ran
+    (tmp_path / "a-file").write_text("")
+    demo = animsynth("demo", "--out", str(tmp_path / "a-file" / "x"), cwd=tmp_path)
+    assert demo.returncode == 2 and "Traceback" not in demo.stderr and "--out" in demo.stderr
