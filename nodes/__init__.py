@@ -13,6 +13,7 @@ from animsynth.nodes import (  # noqa: E402,F401
     blend,
     correspondence,
     creatures,
+    fields,
     gradients,
     indicator,
     interpolate,

@@ -7,6 +7,7 @@ import pytest
 
 import animsynth.nodes  # noqa: F401
 from animsynth.graph import Graph, GraphError
+from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats import read_animation, write_animation, write_mesh
 from animsynth.nodes.mesh import Animation, Mesh
 from animsynth.runtime import Session
@@ -104,3 +105,26 @@ def test_a_frame_pattern_is_a_valid_input_path(tmp_path):
     assert Session(g, cache_dir=False).run()["walk"].n_frames == 3
     with pytest.raises(GraphError, match="no file matches"):
         g.add("none", "load_animation", path="seq/other_####.obj")
+
+
+def test_weights_and_a_partition_become_face_fields_to_picture(tmp_path):
+    from animsynth.nodes.fields import FaceFieldOf
+    from animsynth.nodes.partition import Partition
+
+    write_mesh(tmp_path / "t.obj", TETRA)
+    g = Graph(tmp_path)
+    mesh = g.add("mesh", "load_mesh", path="t.obj")
+    scribble = g.add("scribble", "scribble", mesh=mesh, faces=[0])
+    weights = g.add("weights", "geodesic_weights", mesh=mesh, scribble=scribble, distance=2.0)
+    field = g.add("field", "face_field", weights=weights)
+    g.add("picture", "render_field", mesh=mesh, field=field, path="out/weights.png")
+    result = Session(g, cache_dir=False).run()
+    assert result.ok
+    np.testing.assert_array_equal(result["field"], result["weights"])
+    assert (tmp_path / "out" / "weights.png").is_file()
+    flexibility = np.array([0.1, 0.9, 0.4, 0.0])
+    partition = Partition(np.array([0, -1, 1, 0]), flexibility)
+    node = FaceFieldOf()
+    np.testing.assert_array_equal(node.compute(None, None, partition), flexibility)
+    with pytest.raises(InvalidInput, match="exactly one"):
+        node.compute(None, None, None)
