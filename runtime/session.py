@@ -161,6 +161,7 @@ def plan(graph: Graph, memory: MemoryCache, disk: DiskCache | None,
         raise GraphError(problems)
     dag = graph.dag
     hashes: dict[str, dict[str, str]] = {}
+    cached_entries: dict[str, Any] = {}
     items = []
     for node_id in scheduler.execution_order(dag, scheduler.needed_nodes(dag, targets)):
         spec = graph.nodes[node_id]
@@ -187,10 +188,42 @@ def plan(graph: Graph, memory: MemoryCache, disk: DiskCache | None,
             entry = memory.peek(recipe.key) or (disk.get(recipe.key) if disk else None)
         if entry is not None and entry.files_intact():
             hashes[node_id] = entry.hashes
+            cached_entries[node_id] = entry
             items.append(PlanItem(node_id, spec.type, "cached", "same recipe as a cached run"))
         else:
             items.append(PlanItem(node_id, spec.type, "recompute",
                                   _why(recipe, record.get(node_id), spec, node_type, entry)))
+    return _recomputed_on_demand(graph, items, cached_entries, disk is not None)
+
+
+def _recomputed_on_demand(graph: Graph, items: list[PlanItem], cached: dict[str, Any],
+                          has_disk: bool) -> list[PlanItem]:
+    """The plan with the cached nodes whose values a recomputing node reads but that are
+    kept nowhere (memory-only outputs in a new process, say) marked to recompute."""
+    by_node = {item.node_id: index for index, item in enumerate(items)}
+
+    def at_hand(node_id: str, port: str) -> bool:
+        spec = graph.nodes[node_id]
+        node_type = registry.get(spec.type)
+        if port in cached[node_id].values:
+            return True
+        stored = has_disk and cache_policy(spec, node_type) == "default"
+        return stored and not node_type.outputs[port].memory_only
+
+    # Readers come after what they read, so walking backwards settles each node
+    # before the nodes it reads are looked at.
+    for item in reversed(list(items)):
+        if items[by_node[item.node_id]].status == "cached":
+            continue
+        for _, ref in graph.nodes[item.node_id].input_refs():
+            index = by_node.get(ref.node)
+            if index is None or items[index].status != "cached":
+                continue
+            port = ref.port or registry.get(graph.nodes[ref.node].type).default_output()
+            if not at_hand(ref.node, port):
+                items[index] = PlanItem(ref.node, items[index].type_id, "recompute",
+                                        f"its outputs are not kept (memory only) and "
+                                        f"'{item.node_id}' reads them")
     return items
 
 

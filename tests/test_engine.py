@@ -136,6 +136,10 @@ def test_memory_only_outputs_are_recomputed_in_a_new_process(tmp_path):
     assert sum(toynodes.CALLS.values()) == 0  # nothing needed the factorization's value
     other = second.graph.add("other", "toy_const", value=[2.0])
     second.graph.add("again", "toy_apply", solver="f", x=other)
+    # The plan says so before the run: the factorization must be made again here.
+    planned = {item.node_id: item for item in second.plan()}
+    assert planned["f"].status == "recompute" and "memory only" in planned["f"].reason
+    assert planned["x"].status == "cached" and planned["apply"].status == "cached"
     result = second.run()
     assert result.statuses["again"] == "computed"
     assert result.statuses["f"] == "computed"  # its value lived only in the first process
