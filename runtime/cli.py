@@ -70,12 +70,12 @@ def build_parser() -> argparse.ArgumentParser:
         sub.add_argument("graph", help="graph file (JSON)")
         return sub
 
-    def cache_options(sub: argparse.ArgumentParser) -> None:
+    def cache_options(sub: argparse.ArgumentParser,
+                      default: str = "$ANIMSYNTH_CACHE or the per-user cache folder") -> None:
         sub.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=JSON",
                          help="override a parameter (JSON, else a plain string); repeatable")
         group = sub.add_mutually_exclusive_group()
-        group.add_argument("--cache", metavar="DIR", help="disk cache folder "
-                           "(default: $ANIMSYNTH_CACHE or the per-user cache folder)")
+        group.add_argument("--cache", metavar="DIR", help=f"disk cache folder (default: {default})")
         group.add_argument("--no-cache", action="store_true", help="no disk cache")
 
     run = graph_command("run", "run a graph")
@@ -103,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "(default: ../shared/data beside the checkout)")
     studio = graph_command("studio", "a local web app to scribble layers with a brush and "
                            "watch the result replay; edits recompute only what is downstream")
-    cache_options(studio)
+    cache_options(studio, f"{STUDIO_CACHE} in the graph's folder")
     studio.add_argument("--host", default="127.0.0.1",
                         help="address to listen on (default: %(default)s, this machine only)")
     studio.add_argument("--port", type=int, default=8080,
@@ -264,6 +264,9 @@ def command_bench(args) -> int:
     return run_bench(args.sizes, data, args.repeats, args.json)
 
 
+STUDIO_CACHE = ".animsynth-cache"
+
+
 def command_studio(args) -> int:
     try:
         import viser  # noqa: F401  (imported by the studio; checked first to say how to install it)
@@ -271,6 +274,10 @@ def command_studio(args) -> int:
         raise UsageError("the studio needs viser: pip install viser") from None
     from animsynth.runtime.studio import serve
 
+    if not args.no_cache and args.cache is None:
+        # The studio touches files only inside the graph's folder (SPEC section 8),
+        # its cache included.
+        args.cache = str(Path(args.graph).resolve().parent / STUDIO_CACHE)
     session = open_session(args)
     app = serve(session, args.host, args.port, Path(args.graph).name)
     print(f"animsynth studio: http://{args.host}:{app.port}/ (Ctrl-C to stop)", file=sys.stderr)

@@ -252,6 +252,27 @@ def test_the_studio_command_listens_on_this_machine_by_default():
     assert (args.host, args.port) == ("127.0.0.1", 8080)
 
 
+def test_the_studio_keeps_its_cache_in_the_graphs_folder(tmp_path, monkeypatch):
+    pytest.importorskip("viser")
+    import animsynth.runtime.studio as studio_package
+    from animsynth.runtime import cli
+
+    class Served:  # stands in for the app: the session is what is looked at
+        port = 0
+        stopped = type("Event", (), {"wait": staticmethod(lambda: None)})()
+
+        def stop(self) -> None:
+            pass
+
+    sessions = []
+    monkeypatch.setattr(studio_package, "serve",
+                        lambda session, *args: sessions.append(session) or Served())
+    monkeypatch.setenv("ANIMSYNTH_CACHE", str(tmp_path / "elsewhere"))
+    shutil.copy(MONSTER, tmp_path / "monster.json")
+    assert cli.main(["studio", str(tmp_path / "monster.json")]) == 0
+    assert sessions[0].disk.root == tmp_path / cli.STUDIO_CACHE
+
+
 # -- on the demo graph --------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
