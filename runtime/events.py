@@ -95,5 +95,7 @@ class ProgressPrinter:
                     f"{event.status:<9} {event.seconds:8.3f}s")
             if event.error:
                 line += f"  {event.error}"
+            elif event.reason:  # a node listed as cached, made again because a reader needs it
+                line += f"  ({event.reason})"
             self.stream.write(line + "\n")
             self.stream.flush()
