@@ -212,10 +212,10 @@ def _recomputed_on_demand(graph: Graph, items: list[PlanItem], cached: dict[str,
 
     # Readers come after what they read, so walking backwards settles each node
     # before the nodes it reads are looked at.
-    for item in reversed(list(items)):
-        if items[by_node[item.node_id]].status == "cached":
+    for reader in reversed(items):  # items changes in place, only at inputs not yet reached
+        if reader.status == "cached":
             continue
-        for _, ref in graph.nodes[item.node_id].input_refs():
+        for _, ref in graph.nodes[reader.node_id].input_refs():
             index = by_node.get(ref.node)
             if index is None or items[index].status != "cached":
                 continue
@@ -223,7 +223,7 @@ def _recomputed_on_demand(graph: Graph, items: list[PlanItem], cached: dict[str,
             if not at_hand(ref.node, port):
                 items[index] = PlanItem(ref.node, items[index].type_id, "recompute",
                                         f"its outputs are not kept (memory only) and "
-                                        f"'{item.node_id}' reads them")
+                                        f"'{reader.node_id}' reads them")
     return items
 
 

@@ -94,9 +94,8 @@ def partition_labels(partition, n_faces: int) -> tuple[np.ndarray, np.ndarray | 
     return labels, stiff
 
 
-
 class Picture(Node):
-    """What the picture nodes share: the file they write must be of a kind they write."""
+    """What the picture nodes share: the kind of file they write, and writing it."""
 
     suffixes: tuple[str, ...] = (".png",)
 
@@ -107,6 +106,15 @@ class Picture(Node):
             return (f"{cls.type_id} writes {' or '.join(cls.suffixes)} files, not "
                     f"'{suffix or 'no extension'}'")
         return None
+
+    @staticmethod
+    def written_png(ctx, rendered, path: str) -> str:
+        """Write a one-picture rendering as PNG at ``path``, say which renderer drew it,
+        and return the path (the node's output)."""
+        write_png(path, rendered.images[0], rendered.renderer)
+        report(ctx, rendered.renderer, path)
+        return path
+
 
 @register
 class RenderField(Picture):
@@ -123,10 +131,7 @@ class RenderField(Picture):
     }
 
     def compute(self, ctx, mesh, field, path, low, high, **view):
-        rendered = field_picture(mesh, field, make_view(**view), low, high)
-        write_png(path, rendered.images[0], rendered.renderer)
-        report(ctx, rendered.renderer, path)
-        return path
+        return self.written_png(ctx, field_picture(mesh, field, make_view(**view), low, high), path)
 
 
 @register
@@ -144,9 +149,7 @@ class RenderPartition(Picture):
     def compute(self, ctx, mesh, partition, selection, path, **view):
         labels, stiff = partition_labels(partition, mesh.n_faces)
         rendered = partition_picture(mesh, labels, stiff, selection, make_view(**view))
-        write_png(path, rendered.images[0], rendered.renderer)
-        report(ctx, rendered.renderer, path)
-        return path
+        return self.written_png(ctx, rendered, path)
 
 
 @register
@@ -165,10 +168,7 @@ class RenderPair(Picture):
     }
 
     def compute(self, ctx, left, right, path, shared_camera, **view):
-        rendered = pair_picture(left, right, make_view(**view), shared_camera)
-        write_png(path, rendered.images[0], rendered.renderer)
-        report(ctx, rendered.renderer, path)
-        return path
+        return self.written_png(ctx, pair_picture(left, right, make_view(**view), shared_camera), path)
 
 
 @register
@@ -186,10 +186,7 @@ class RenderFilmstrip(Picture):
     }
 
     def compute(self, ctx, animation, path, frames, columns, **view):
-        rendered = filmstrip_picture(animation, frames, make_view(**view), columns)
-        write_png(path, rendered.images[0], rendered.renderer)
-        report(ctx, rendered.renderer, path)
-        return path
+        return self.written_png(ctx, filmstrip_picture(animation, frames, make_view(**view), columns), path)
 
 
 @register
