@@ -29,7 +29,7 @@ Examples
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any as AnyValue
 from typing import ClassVar
 
@@ -242,13 +242,22 @@ class Node:
 
 @dataclass
 class Context:
-    """What a running node may use besides its inputs: its id and a progress callback."""
+    """What a running node may use besides its inputs: its id, a progress callback,
+    and a list of warnings it reports."""
 
     node_id: str
     type_id: str
     report: AnyValue = None  # callable(done, total, message) or None
+    warnings: list[str] = field(default_factory=list)
 
     def progress(self, done: int, total: int, message: str = "") -> None:
         """Tell the user how far a long node has got (e.g. frames solved)."""
         if self.report is not None:
             self.report(done, total, message)
+
+    def warn(self, message: str) -> None:
+        """Report a result that is valid but probably not what the user meant (an empty
+        selection, weights that are all 0). The warning is kept with the node's cached
+        outputs, so a cached node reports it again; it never changes the exit code."""
+        if message not in self.warnings:
+            self.warnings.append(message)

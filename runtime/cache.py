@@ -36,7 +36,8 @@ from animsynth.runtime import codec
 
 @dataclass
 class Entry:
-    """What a node's run left: output hashes, values (when at hand) and files written.
+    """What a node's run left: output hashes, values (when at hand), files written and
+    the warnings the node reported.
 
     ``files`` maps each written path to ``[size, mtime_ns]`` so that a hit can
     check the file is still the one this entry wrote.
@@ -45,6 +46,7 @@ class Entry:
     hashes: dict[str, str]
     values: dict[str, Any] = field(default_factory=dict)
     files: dict[str, list[int]] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
 
     def files_intact(self) -> bool:
         for path, (size, mtime) in self.files.items():
@@ -177,7 +179,7 @@ class MemoryCache:
     def _evict(self, key: str) -> None:
         held = self._entries.pop(key)
         self.nbytes -= held.size
-        self._hashes[key] = Entry(held.entry.hashes, {}, held.entry.files)
+        self._hashes[key] = Entry(held.entry.hashes, {}, held.entry.files, held.entry.warnings)
         if len(self._hashes) > self.max_hashes:
             self._hashes.popitem(last=False)
 
@@ -215,7 +217,8 @@ class DiskCache:
         meta_path, _ = self._paths(key)
         try:
             meta = json.loads(meta_path.read_text())
-            entry = Entry(dict(meta["hashes"]), {}, dict(meta.get("files", {})))
+            entry = Entry(dict(meta["hashes"]), {}, dict(meta.get("files", {})),
+                          [str(w) for w in meta.get("warnings", [])])
             os.utime(meta_path)  # recency for eviction
         except FileNotFoundError:
             return None
@@ -241,6 +244,7 @@ class DiskCache:
         meta_path.parent.mkdir(parents=True, exist_ok=True)
         _atomic_write(data_path, codec.dumps(values))
         _atomic_write(meta_path, json.dumps({"hashes": entry.hashes, "files": entry.files,
+                                             "warnings": entry.warnings,
                                              "stored": sorted(values)}).encode())
 
     def discard(self, key: str) -> None:

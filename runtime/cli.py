@@ -84,6 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("-q", "--quiet", action="store_true", help="print errors only")
     plan = graph_command("plan", "tell what a run would recompute and why; runs nothing")
     cache_options(plan)
+    plan.add_argument("--json", action="store_true",
+                      help='print {"nodes": [{"id", "type", "verdict", "reason", "warnings"}]}')
     graph_command("validate", "report every problem of a graph file")
     demo = commands.add_parser("demo", help="run the embedded default, graphs/monster.json: "
                                "a procedural monster with wings, legs and arms from three sources")
@@ -204,8 +206,17 @@ def command_run(args) -> int:
 
 def command_plan(args) -> int:
     session = open_session(args)
-    for item in session.plan():
+    items = session.plan()
+    if args.json:
+        print(json.dumps({"nodes": [{"id": item.node_id, "type": item.type_id,
+                                     "verdict": item.status, "reason": item.reason,
+                                     "warnings": list(item.warnings)} for item in items]},
+                         indent=2))
+        return EXIT_OK
+    for item in items:
         print(f"{item.node_id:<24} {item.type_id:<18} {item.status:<9} {item.reason}")
+        for warning in item.warnings:
+            print(f"  warning: {item.node_id}: {warning}")
     return EXIT_OK
 
 

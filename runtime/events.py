@@ -41,6 +41,7 @@ class NodeFinished:
     key: str | None
     error: str | None = None
     reason: str = ""
+    warnings: tuple[str, ...] = ()
 
 
 Event = NodeStarted | NodeProgress | NodeFinished
@@ -62,6 +63,7 @@ class RunRecorder:
         """The ``--report`` JSON: one record per node the run needed."""
         return {"nodes": [{"id": e.node_id, "type": e.type_id, "status": e.status,
                            "seconds": round(e.seconds, 6), "key": e.key,
+                           "warnings": list(e.warnings),
                            **({"error": e.error} if e.error else {}),
                            **({"reason": e.reason} if e.reason else {})}
                           for e in self.finished.values()]}
@@ -98,4 +100,6 @@ class ProgressPrinter:
             elif event.reason:  # a node listed as cached, made again because a reader needs it
                 line += f"  ({event.reason})"
             self.stream.write(line + "\n")
+            for warning in event.warnings:
+                self.stream.write(f"  warning: {event.node_id}: {warning}\n")
             self.stream.flush()

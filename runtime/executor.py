@@ -97,6 +97,7 @@ class NodeState:
     seconds: float = 0.0
     error: NodeFailed | None = None
     reason: str = ""
+    warnings: list[str] = field(default_factory=list)
 
 
 class Execution:
@@ -164,7 +165,7 @@ class Execution:
             if entry is None and self.disk is not None:
                 entry = self.disk.get(state.recipe.key)
             if entry is not None and entry.files_intact():
-                state.hashes = entry.hashes
+                state.hashes, state.warnings = entry.hashes, entry.warnings
                 self._finish(node_id, "cached", time.perf_counter() - start)
                 return
         self._compute(node_id)
@@ -198,7 +199,8 @@ class Execution:
             start = time.perf_counter()
             stored = self.disk.load_values(key)
             if stored is not None and port in stored:
-                self.memory.put(key, Entry(self.states[node_id].hashes, stored),
+                state = self.states[node_id]
+                self.memory.put(key, Entry(state.hashes, stored, warnings=state.warnings),
                                 seconds=time.perf_counter() - start)
                 self.values[node_id] = stored
                 return stored[port]
@@ -233,11 +235,12 @@ class Execution:
             hashes = self._hashes(node_type, outputs, state.recipe.key)
         except Exception as error:  # noqa: BLE001 - every failure is reported on its node
             self._fail(node_id, error, start)
-        entry = Entry(hashes, outputs, self._written_files(node_type, state.recipe))
+        entry = Entry(hashes, outputs, self._written_files(node_type, state.recipe),
+                      context.warnings)
         self.memory.put(state.recipe.key, entry, seconds=time.perf_counter() - start)
         if self.disk is not None and cache_policy(spec, node_type) == "default":
             self._store(node_type, state.recipe.key, entry)
-        state.hashes = hashes
+        state.hashes, state.warnings = hashes, context.warnings
         self.values[node_id] = outputs
         self._finish(node_id, "computed", time.perf_counter() - start, reason=reason)
 
@@ -304,7 +307,7 @@ class Execution:
         state.status, state.seconds, state.reason = status, seconds, reason
         key = state.recipe.key if state.recipe else None
         self.emit(NodeFinished(node_id, self.graph.nodes[node_id].type, status, seconds, key,
-                               error, reason))
+                               error, reason, tuple(state.warnings)))
 
     def records(self) -> dict[str, dict[str, Any]]:
         """Each resolved node's recipe, for a later ``plan`` to explain what changed."""

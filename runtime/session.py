@@ -145,6 +145,7 @@ class PlanItem:
     type_id: str
     status: str
     reason: str
+    warnings: tuple[str, ...] = ()
 
 
 def plan(graph: Graph, memory: MemoryCache, disk: DiskCache | None,
@@ -189,7 +190,8 @@ def plan(graph: Graph, memory: MemoryCache, disk: DiskCache | None,
         if entry is not None and entry.files_intact():
             hashes[node_id] = entry.hashes
             cached_entries[node_id] = entry
-            items.append(PlanItem(node_id, spec.type, "cached", "same recipe as a cached run"))
+            items.append(PlanItem(node_id, spec.type, "cached", "same recipe as a cached run",
+                                  tuple(entry.warnings)))
         else:
             items.append(PlanItem(node_id, spec.type, "recompute",
                                   _why(recipe, record.get(node_id), spec, node_type, entry)))
