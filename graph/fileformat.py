@@ -11,15 +11,14 @@ that loads saves back to the same JSON.
 from __future__ import annotations
 
 import json
-import os
 import re
-import secrets
 from pathlib import Path
 from typing import Any
 
 from animsynth.graph.errors import GraphError, Problem
 from animsynth.graph.model import Graph, NodeSpec
 from animsynth.graph.registry import suggest
+from animsynth.graph.scratch import atomic_write
 from animsynth.graph.validate import graph_problems, schema_problems
 
 
@@ -73,19 +72,8 @@ def graph_from_json(data: dict[str, Any], base_dir: str | Path) -> Graph:
 
 def save_graph(graph: Graph, path: str | Path) -> None:
     """Write a graph file atomically (a temp file renamed over the target)."""
-    path = Path(path)
-    text = json.dumps(graph.to_json(), indent=2) + "\n"
-    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
-    # Mode 0o666 lets the umask decide the permissions, as a plain open() would
-    # (mkstemp's 0o600 would leave a shared graph readable by its owner only).
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    with atomic_write(path) as file:
+        file.write((json.dumps(graph.to_json(), indent=2) + "\n").encode("utf-8"))
 
 
 def _nodes_usable(data: Any) -> bool:

@@ -22,6 +22,7 @@ import json
 import os
 import re
 from pathlib import Path
+from stat import S_ISREG
 from typing import Any
 
 import numpy as np
@@ -165,6 +166,9 @@ def file_hash(path: str | Path) -> str:
         files = sorted(str(p) for p in path.rglob("*") if p.is_file())
         return _files_hash(files, text)
     stat = path.stat()
+    if not S_ISREG(stat.st_mode):
+        # A FIFO or a device would be read forever.
+        raise OSError(f"{str(path)!r} is not a regular file; animsynth reads files and folders")
     memo = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
     if memo not in _FILE_HASHES:
         h = _hasher()

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 from typing import Any as AnyValue
 from typing import ClassVar
 
+from animsynth.graph.footprint import Written
 from animsynth.graph.types import PortType
 
 REQUIRED = object()
@@ -208,6 +209,17 @@ class Node:
         meaning (a file extension no writer knows).
         """
         return None
+
+    @classmethod
+    def written(cls, name: str, path: str) -> Written:
+        """What the ``output_path`` parameter ``name`` writes when set to ``path``.
+
+        ``path`` is absolute. By default the one file it names; node types
+        whose outputs are groups of files (a frame sequence) override it, so
+        that validation can refuse a run that would write over its own inputs
+        and a sink whose files were deleted or changed runs again.
+        """
+        return Written((path,))
 
     @classmethod
     def summary(cls) -> str:

@@ -20,6 +20,15 @@ import networkx as nx
 
 from animsynth.graph import registry
 from animsynth.graph.errors import Problem
+from animsynth.graph.footprint import (
+    Reads,
+    Written,
+    clashes,
+    overlapping,
+    reads_of,
+    resolved,
+    special_file_problem,
+)
 from animsynth.graph.hashing import input_glob
 from animsynth.graph.model import ID_PATTERN, Graph, NodeSpec, OutputRef
 from animsynth.graph.node import CACHE_POLICIES
@@ -131,14 +140,18 @@ def param_problems(spec: NodeSpec, base_dir: Path, only: str | None = None) -> l
 
 
 def missing_path(value: str, base_dir: Path) -> str | None:
-    """Why an input path names nothing (with a close match if there is one), or None."""
+    """Why an input path names nothing usable (with a close match if there is one), or None:
+    nothing there, or a FIFO or device, which no reader could finish reading."""
     path = Path(value).expanduser()
     path = path if path.is_absolute() else base_dir / path
     pattern = input_glob(path)
     if glob.has_magic(pattern):
-        return None if glob.glob(pattern) else f"no file matches {value!r}"
+        matches = glob.glob(pattern)
+        if not matches:
+            return f"no file matches {value!r}"
+        return next(filter(None, map(special_file_problem, matches)), None)
     if path.exists():
-        return None
+        return special_file_problem(path)
     siblings = os.listdir(path.parent) if path.parent.is_dir() else []
     close = difflib.get_close_matches(path.name, siblings, n=1)
     hint = f" (did you mean {str(Path(value).parent / close[0])!r}?)" if close else ""
@@ -206,23 +219,55 @@ def cycle_problems(graph: Graph) -> list[Problem]:
     return problems
 
 
-def overwrite_problems(graph: Graph) -> list[Problem]:
-    """Output paths that name a file the same graph reads."""
-    reads: dict[Path, str] = {}
-    writes: list[tuple[str, Path]] = []
+def overwrite_problems(graph: Graph, extra: dict[str, Written] | None = None) -> list[Problem]:
+    """Outputs that would create, replace or delete a file the same graph reads, and
+    outputs that write the same file.
+
+    Parameters
+    ----------
+    graph : the graph
+    extra : files written besides the nodes' outputs, by the name that sets them
+        (``{"--report": Written(...)}``)
+    """
+    reads: list[tuple[str, Reads]] = []
+    writes: list[tuple[str, Written]] = []
     for spec in graph.nodes.values():
         node_type = registry.get(spec.type)
         if node_type is None:
             continue
         for name, value in spec.params.items():
             param = node_type.params.get(name)
-            if param is None or not isinstance(value, str) or not value:
+            if param is None or not isinstance(value, str) or not value or "\0" in value:
                 continue
-            resolved = graph.resolve_path(value).resolve()
-            if param.kind == "path":
-                reads[resolved] = f"nodes.{spec.id}.params.{name}"
-            elif param.kind == "output_path":
-                writes.append((f"nodes.{spec.id}.params.{name}", resolved))
-    return [Problem(where, f"would overwrite {path.name!r}, which {reads[path]} reads; "
-                           "write somewhere else")
-            for where, path in writes if path in reads]
+            where = f"nodes.{spec.id}.params.{name}"
+            path = str(graph.resolve_path(value))
+            try:
+                if param.kind == "path":
+                    reads.append((where, reads_of(path)))
+                elif param.kind == "output_path":
+                    writes.append((where, node_type.written(name, path)))
+            except (OSError, RuntimeError, ValueError):
+                continue  # an unreadable or looping path is reported as missing elsewhere
+    writes += list((extra or {}).items())
+    problems = []
+    for where, written in writes:
+        for read_where, read in reads:
+            clash = clashes(written, read)
+            if clash is not None:
+                problems.append(Problem(where, f"would overwrite {_shown(clash, graph)!r}, which "
+                                f"{read_where} reads; write somewhere else"))
+                break
+    for i, (where, written) in enumerate(writes):
+        for other_where, other in writes[:i]:
+            both = overlapping(written, other)
+            if both is not None:
+                problems.append(Problem(where, f"writes {_shown(both, graph)!r}, which {other_where} "
+                                        "writes too; give each output its own file"))
+                break
+    return problems
+
+
+def _shown(path: Path, graph: Graph) -> str:
+    """A path as a user would write it: relative to the graph's folder when inside it."""
+    folder = resolved(graph.base_dir)
+    return str(path.relative_to(folder)) if path.is_relative_to(folder) else str(path)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from animsynth.graph import In, Node, Out, Param, register, types
+from animsynth.graph.footprint import Written
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats import (
     read_animation,
@@ -20,6 +21,7 @@ from animsynth.nodes.formats import (
     write_animation,
     write_mesh,
 )
+from animsynth.nodes.formats.sequence import is_sequence_path, sequence_footprint
 from animsynth.nodes.indicator import blue_to_red
 
 
@@ -121,6 +123,7 @@ class SaveAnimation(Node):
     """Write an animation: .npz, .glb (morph targets), .pc2, .mdd, or an OBJ sequence."""
 
     type_id = "save_animation"
+    version = 2  # its cache entries list every frame file it wrote
     inputs = {"animation": In(types.Animation)}
     outputs = {"file": Out(types.File, doc="the path written")}
     params = {"path": Param("output_path", doc="file to write; the extension picks the "
@@ -129,6 +132,15 @@ class SaveAnimation(Node):
     @classmethod
     def params_problem(cls, params):
         return unwritable_animation(params["path"])
+
+    @classmethod
+    def written(cls, name, path):
+        if not is_sequence_path(path):
+            return super().written(name, path)
+        try:
+            return Written(*sequence_footprint(path))
+        except InvalidInput:
+            return super().written(name, path)  # a bad pattern is reported by params_problem
 
     def compute(self, ctx, animation, path):
         write_animation(path, animation)

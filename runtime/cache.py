@@ -22,7 +22,6 @@ from __future__ import annotations
 import json
 import os
 import sys
-import tempfile
 import warnings
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -31,6 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from animsynth.graph.hashing import content_hash
+from animsynth.graph.scratch import atomic_write, remove_leftovers
 from animsynth.runtime import codec
 
 
@@ -213,35 +214,58 @@ class DiskCache:
         return folder / f"{key}.json", folder / f"{key}.npz"
 
     def get(self, key: str) -> Entry | None:
-        """The entry's hashes and files (values are loaded by :meth:`load_values`)."""
+        """The entry's hashes and files (values are loaded by :meth:`load_values`);
+        None when absent, and a malformed entry is discarded as if it were absent."""
         meta_path, _ = self._paths(key)
         try:
-            meta = json.loads(meta_path.read_text())
-            entry = Entry(dict(meta["hashes"]), {}, dict(meta.get("files", {})),
-                          [str(w) for w in meta.get("warnings", [])])
+            entry = _entry_from_meta(_read_json(meta_path))
             os.utime(meta_path)  # recency for eviction
-        except FileNotFoundError:
-            return None
-        except (OSError, ValueError, KeyError, TypeError):
-            self.discard(key)
-            return None
-        return entry
-
-    def load_values(self, key: str) -> dict[str, Any] | None:
-        """The stored values of an entry, or None when absent or unreadable."""
-        _, data_path = self._paths(key)
-        try:
-            return codec.loads(data_path.read_bytes())
         except FileNotFoundError:
             return None
         except (OSError, ValueError):
             self.discard(key)
             return None
+        return entry
+
+    def load_values(self, key: str, hashes: dict[str, str]) -> dict[str, Any] | None:
+        """The stored values of an entry, each checked against its content hash.
+
+        Parameters
+        ----------
+        key : the entry's recipe key
+        hashes : port -> the content hash the entry promised for it
+
+        Returns
+        -------
+        dict of port -> value, or None when absent, unreadable or not what the
+        hashes say (then the entry is discarded, with a warning, and the node
+        is computed again).
+        """
+        _, data_path = self._paths(key)
+        try:
+            values = codec.loads(data_path.read_bytes())
+        except FileNotFoundError:
+            return None
+        except (OSError, ValueError):
+            self.discard(key)
+            return None
+        if not isinstance(values, dict):
+            values = {"(all)": None}
+        wrong = sorted(port for port, value in values.items()
+                       if port not in hashes or _safe_hash(value) != hashes[port])
+        if wrong:
+            warnings.warn(f"cache entry {key[:12]} in {str(self.root)!r} does not hold what "
+                          f"its hashes say (output {', '.join(wrong)}); discarded, computing "
+                          "it again", RuntimeWarning, stacklevel=2)
+            self.discard(key)
+            return None
+        return values
 
     def put(self, key: str, entry: Entry, values: dict[str, Any]) -> None:
         """Store an entry with the given (serializable) values."""
         meta_path, data_path = self._paths(key)
         meta_path.parent.mkdir(parents=True, exist_ok=True)
+        remove_leftovers(meta_path.parent)  # of writers killed mid-entry
         _atomic_write(data_path, codec.dumps(values))
         _atomic_write(meta_path, json.dumps({"hashes": entry.hashes, "files": entry.files,
                                              "warnings": entry.warnings,
@@ -287,14 +311,19 @@ class DiskCache:
 
     # -- a small record of each graph's last run, for `plan` to explain changes --------
     def read_record(self, name: str) -> dict[str, Any]:
+        """The record of a graph's last run: node id -> its recipe; malformed ones dropped."""
         try:
-            return json.loads((self.root / "runs" / f"{name}.json").read_text())
+            record = _read_json(self.root / "runs" / f"{name}.json")
         except (OSError, ValueError):
             return {}
+        if not isinstance(record, dict):
+            return {}
+        return {node: recipe for node, recipe in record.items() if _is_recipe_record(recipe)}
 
     def write_record(self, name: str, record: dict[str, Any]) -> None:
         path = self.root / "runs" / f"{name}.json"
         path.parent.mkdir(parents=True, exist_ok=True)
+        remove_leftovers(path.parent)
         _atomic_write(path, json.dumps(record).encode())
 
 
@@ -312,15 +341,52 @@ def open_disk_cache(root: str | Path, max_bytes: int = 10 << 30) -> DiskCache | 
         return None
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+# Entry metadata and run records are small; a bigger file is not one this cache wrote.
+MAX_JSON_BYTES = 64 << 20
+
+
+def _read_json(path: Path) -> Any:
+    """A JSON file of the cache, refused (ValueError) when oversized or nested too deeply."""
+    with open(path, "rb") as handle:
+        data = handle.read(MAX_JSON_BYTES + 1)
+    if len(data) > MAX_JSON_BYTES:
+        raise ValueError(f"{path}: larger than any file this cache writes")
     try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+        return json.loads(data)
+    except RecursionError:
+        raise ValueError(f"{path}: nested too deeply") from None
+
+
+def _entry_from_meta(meta: Any) -> Entry:
+    """An :class:`Entry` from its JSON, every field checked (ValueError when malformed)."""
+    if not isinstance(meta, dict):
+        raise ValueError("entry metadata is not an object")
+    hashes, files = meta.get("hashes"), meta.get("files", {})
+    notes = meta.get("warnings", [])
+    if not (isinstance(hashes, dict) and hashes
+            and all(isinstance(k, str) and isinstance(v, str) for k, v in hashes.items())):
+        raise ValueError("entry hashes malformed")
+    if not (isinstance(files, dict) and all(
+            isinstance(k, str) and isinstance(v, list) and len(v) == 2
+            and all(isinstance(n, int) for n in v) for k, v in files.items())):
+        raise ValueError("entry files malformed")
+    if not (isinstance(notes, list) and all(isinstance(w, str) for w in notes)):
+        raise ValueError("entry warnings malformed")
+    return Entry(dict(hashes), {}, dict(files), list(notes))
+
+
+def _is_recipe_record(recipe: Any) -> bool:
+    return (isinstance(recipe, dict) and isinstance(recipe.get("key"), str)
+            and all(isinstance(recipe.get(part), dict) for part in ("params", "inputs", "files")))
+
+
+def _safe_hash(value: Any) -> str | None:
+    try:
+        return content_hash(value)
+    except (TypeError, ValueError, RecursionError):
+        return None
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    with atomic_write(path, durable=False) as file:
+        file.write(data)

@@ -14,6 +14,7 @@ import argparse
 import importlib
 import json
 import os
+import re
 import signal
 import sys
 import threading
@@ -28,6 +29,8 @@ from typing import Any
 from animsynth.graph import registry
 from animsynth.graph.errors import GraphError
 from animsynth.graph.fileformat import load_graph
+from animsynth.graph.footprint import Written, resolved
+from animsynth.graph.validate import overwrite_problems
 from animsynth.runtime.events import ProgressPrinter
 from animsynth.runtime.session import Session
 
@@ -184,6 +187,7 @@ def writable_file(path: str, what: str) -> Path:
 def command_run(args) -> int:
     report = writable_file(args.report, "--report") if args.report else None
     session = open_session(args)
+    refuse_writes_over_inputs(session, report)
     callbacks = [] if args.quiet else [ProgressPrinter(sys.stderr)]
     start = time.perf_counter()
     result = session.run(callbacks=callbacks)
@@ -202,6 +206,26 @@ def command_run(args) -> int:
     if internal:
         return EXIT_INTERNAL
     return EXIT_BAD_INPUT if result.failures else EXIT_OK
+
+
+def refuse_writes_over_inputs(session: Session, report: Path | None) -> None:
+    """Refuse a ``--report`` file or a cache folder that would write over an input.
+
+    Raises
+    ------
+    GraphError
+        naming the option and the input it would destroy; nothing has run.
+    """
+    extra = {}
+    if report is not None:
+        extra["--report"] = Written((str(report.resolve()),))
+    if session.disk is not None:
+        root = resolved(session.disk.root)
+        extra["the cache folder"] = Written((str(root / "objects" / "00" / "entry.json"),),
+                                            str(root), re.escape(str(root) + os.sep) + ".*")
+    problems = overwrite_problems(session.graph, extra)
+    if problems:
+        raise GraphError([p for p in problems if p.location in extra] or problems)
 
 
 def command_plan(args) -> int:

@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from animsynth.graph.scratch import write_npz
+
 ALLOWED_PREFIXES = ["animsynth."]
 _ALLOWED_CLASSES: set[str] = set()
 
@@ -44,7 +46,7 @@ def dumps(value: Any) -> bytes:
     tree = _encode(value, arrays)
     buffer = io.BytesIO()
     arrays["__tree__"] = np.frombuffer(json.dumps(tree).encode(), dtype=np.uint8)
-    np.savez(buffer, **arrays)
+    write_npz(buffer, arrays)
     return buffer.getvalue()
 
 
@@ -57,13 +59,36 @@ def loads(data: bytes) -> Any:
         the bytes are not an archive this codec wrote (truncated, corrupt).
     """
     try:
-        with np.load(io.BytesIO(data), allow_pickle=False) as archive:
-            arrays = {name: archive[name] for name in archive.files}
+        with zipfile.ZipFile(io.BytesIO(data)) as archive:
+            arrays = {info.filename.removesuffix(".npy"): _read_member(archive, info)
+                      for info in archive.infolist()}
         tree = json.loads(arrays.pop("__tree__").tobytes().decode())
         return _decode(tree, arrays)
     except (OSError, KeyError, zipfile.BadZipFile, json.JSONDecodeError, UnicodeDecodeError,
-            EOFError, TypeError, AttributeError, ImportError) as error:
-        raise ValueError(f"not a readable cache value: {error}") from error
+            EOFError, TypeError, AttributeError, ImportError, RecursionError,
+            IndexError) as error:
+        raise ValueError(f"not a readable cache value: {error!r}"[:300]) from error
+
+
+def _read_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo) -> np.ndarray:
+    """One array of the archive, its header's claim checked against the bytes present
+    before anything is allocated (a damaged header must not ask for terabytes)."""
+    if info.compress_type != zipfile.ZIP_STORED or info.file_size != info.compress_size:
+        raise ValueError(f"{info.filename}: not stored as this codec writes it")
+    with archive.open(info) as member:
+        version = np.lib.format.read_magic(member)
+        if version == (1, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(member)
+        else:
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(member)
+        if dtype.hasobject:
+            raise ValueError(f"{info.filename}: object arrays are never stored")
+        count = int(np.prod(shape, dtype=object))
+        if count * dtype.itemsize > info.file_size - member.tell():
+            raise ValueError(f"{info.filename}: header claims more bytes than it holds")
+        body = member.read(count * dtype.itemsize)
+    array = np.frombuffer(body, dtype=dtype, count=count).copy()
+    return array.reshape(shape, order="F" if fortran else "C")
 
 
 def _encode(value: Any, arrays: dict[str, np.ndarray]) -> Any:

@@ -24,6 +24,7 @@ from typing import Any
 
 from animsynth.graph import registry
 from animsynth.graph.errors import INPUT_ERRORS, NodeFailed
+from animsynth.graph.footprint import written_files
 from animsynth.graph.hashing import content_hash, file_hash, recipe_key
 from animsynth.graph.model import Graph, NodeSpec
 from animsynth.graph.node import Context, Node
@@ -98,6 +99,7 @@ class NodeState:
     error: NodeFailed | None = None
     reason: str = ""
     warnings: list[str] = field(default_factory=list)
+    files: dict[str, list[int]] = field(default_factory=dict)
 
 
 class Execution:
@@ -164,8 +166,10 @@ class Execution:
             entry = self.memory.peek(state.recipe.key)  # its hashes; values are read later
             if entry is None and self.disk is not None:
                 entry = self.disk.get(state.recipe.key)
+            if entry is not None and set(entry.hashes) != set(node_type.outputs):
+                entry = None  # an entry from another version of the node, or damaged
             if entry is not None and entry.files_intact():
-                state.hashes, state.warnings = entry.hashes, entry.warnings
+                state.hashes, state.warnings, state.files = entry.hashes, entry.warnings, entry.files
                 self._finish(node_id, "cached", time.perf_counter() - start)
                 return
         self._compute(node_id)
@@ -197,10 +201,10 @@ class Execution:
             return entry.values[port]
         if self.disk is not None:
             start = time.perf_counter()
-            stored = self.disk.load_values(key)
+            state = self.states[node_id]
+            stored = self.disk.load_values(key, state.hashes)
             if stored is not None and port in stored:
-                state = self.states[node_id]
-                self.memory.put(key, Entry(state.hashes, stored, warnings=state.warnings),
+                self.memory.put(key, Entry(state.hashes, stored, state.files, state.warnings),
                                 seconds=time.perf_counter() - start)
                 self.values[node_id] = stored
                 return stored[port]
@@ -240,7 +244,7 @@ class Execution:
         self.memory.put(state.recipe.key, entry, seconds=time.perf_counter() - start)
         if self.disk is not None and cache_policy(spec, node_type) == "default":
             self._store(node_type, state.recipe.key, entry)
-        state.hashes, state.warnings = hashes, context.warnings
+        state.hashes, state.warnings, state.files = hashes, context.warnings, entry.files
         self.values[node_id] = outputs
         self._finish(node_id, "computed", time.perf_counter() - start, reason=reason)
 
@@ -267,12 +271,16 @@ class Execution:
 
     @staticmethod
     def _written_files(node_type: type[Node], recipe: Recipe) -> dict[str, list[int]]:
+        """Size and modification time of every file the node's outputs wrote (all the
+        frames of a sequence), so that a later hit can tell they are still these."""
         files = {}
         for name, param in node_type.params.items():
             path = recipe.params.get(name)
-            if param.kind == "output_path" and path and os.path.exists(path):
-                stat = os.stat(path)
-                files[path] = [stat.st_size, stat.st_mtime_ns]
+            if param.kind != "output_path" or not path:
+                continue
+            for written in written_files(node_type.written(name, path)):
+                stat = os.stat(written)
+                files[written] = [stat.st_size, stat.st_mtime_ns]
         return files
 
     def _store(self, node_type: type[Node], key: str, entry: Entry) -> None:

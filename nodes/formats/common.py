@@ -5,6 +5,7 @@ against what the file holds, and validating what a writer is given."""
 from __future__ import annotations
 
 import os
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -21,9 +22,11 @@ def read_bytes(path: PathLike) -> bytes:
     Raises
     ------
     InvalidInput
-        the file is missing, a folder, or unreadable.
+        the file is missing, a folder, a FIFO or device (which would never end), or
+        unreadable.
     """
     try:
+        check_regular_file(path)
         return Path(path).read_bytes()
     except FileNotFoundError:
         raise InvalidInput(f"{path}: no such file") from None
@@ -31,6 +34,21 @@ def read_bytes(path: PathLike) -> bytes:
         raise InvalidInput(f"{path}: is a folder, expected a file") from None
     except OSError as error:
         raise InvalidInput(f"{path}: cannot read ({error.strerror})") from None
+
+
+def check_regular_file(path: PathLike) -> None:
+    """Refuse a FIFO, a device or a socket, whose reading would never end.
+
+    Raises
+    ------
+    InvalidInput
+        ``path`` exists and is neither a regular file nor a folder.
+    OSError
+        ``path`` cannot be looked at (missing, no permission).
+    """
+    mode = os.stat(path).st_mode
+    if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+        raise InvalidInput(f"{path}: not a regular file (a FIFO or a device); give a file")
 
 
 def first_nonfinite(array: np.ndarray) -> tuple[int, ...] | None:

@@ -14,12 +14,14 @@ import zlib
 
 import numpy as np
 
+from animsynth.graph.scratch import write_npz
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats.atomic import atomic_write
 from animsynth.nodes.formats.common import (
     PathLike,
     check_animation_to_write,
     check_mesh_to_write,
+    check_regular_file,
     first_nonfinite,
 )
 from animsynth.nodes.mesh import Animation, Mesh, check_mesh
@@ -97,6 +99,7 @@ ARCHIVE_ERRORS = (zipfile.BadZipFile, OSError, ValueError, EOFError, RuntimeErro
 
 def _open(path: PathLike) -> zipfile.ZipFile:
     try:
+        check_regular_file(path)
         return zipfile.ZipFile(path)
     except FileNotFoundError:
         raise InvalidInput(f"{path}: no such file") from None
@@ -178,8 +181,8 @@ def write_mesh_npz(path: PathLike, mesh: Mesh) -> None:
     """
     check_mesh_to_write(path, mesh)
     with atomic_write(path) as file:
-        np.savez(file, vertices=mesh.vertices.astype(np.float32),
-                 faces=mesh.faces.astype(np.int32))
+        write_npz(file, {"vertices": mesh.vertices.astype(np.float32),
+                         "faces": mesh.faces.astype(np.int32)})
 
 
 def write_animation_npz(path: PathLike, animation: Animation) -> None:
@@ -194,10 +197,7 @@ def write_animation_npz(path: PathLike, animation: Animation) -> None:
     check_animation_to_write(path, animation)
     reference = animation.reference
     with atomic_write(path) as file:
-        np.savez(
-            file,
-            reference=reference.vertices.astype(np.float32),
-            faces=reference.faces.astype(np.int32),
-            frames=animation.frames.astype(np.float32),
-            fps=np.float64(animation.fps),
-        )
+        write_npz(file, {"reference": reference.vertices.astype(np.float32),
+                         "faces": reference.faces.astype(np.int32),
+                         "frames": animation.frames.astype(np.float32),
+                         "fps": np.float64(animation.fps)})

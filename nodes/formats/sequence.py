@@ -172,6 +172,30 @@ def _layout(path: PathLike) -> tuple[Path, str, int, str]:
     return folder, prefix, width, suffix
 
 
+def sequence_footprint(path: PathLike) -> tuple[list[str], str, str]:
+    """The files writing a sequence at ``path`` touches, for checking it against inputs.
+
+    Parameters
+    ----------
+    path : a folder or a frame pattern (see :func:`write_sequence`), absolute
+
+    Returns
+    -------
+    paths : list of str, files it creates: its first two frames, its reference and a
+        file of its staging folder
+    folder : str, where it writes
+    replaces : str, a regular expression fullmatching the absolute paths it may
+        overwrite or delete (any frame of the pattern, and its reference)
+    """
+    folder, prefix, width, suffix = _layout(path)
+    folder = folder.resolve()
+    names = [f"{prefix}{i:0{width}d}{suffix}" for i in (0, 1)] + [f"{prefix}{_REFERENCE}{suffix}"]
+    paths = [str(folder / name) for name in names] + [str(folder / ".animsynth-staging-" / names[0])]
+    replaces = (re.escape(str(folder) + os.sep) + re.escape(prefix)
+                + rf"(\d+|{_REFERENCE})" + re.escape(suffix))
+    return paths, str(folder), replaces
+
+
 def write_sequence(path: PathLike, animation: Animation) -> None:
     """Write an animation as one mesh file per frame plus the reference mesh.
 
