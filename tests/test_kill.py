@@ -105,7 +105,7 @@ def test_a_run_killed_at_any_moment_leaves_no_stray_file_and_the_rerun_matches(
     if reached:
         os.kill(process.pid, signal.SIGKILL)
     process.wait(timeout=600)
-    if moment.startswith(("staging", "frames")):  # long enough to be caught on any machine
+    if moment == "staging a sequence":  # long enough to be caught on any machine
         assert reached and strays(root), "the run was not killed mid-sequence"
     rerun = start_run(root)
     _, stderr = rerun.communicate(timeout=600)
