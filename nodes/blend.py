@@ -259,7 +259,12 @@ class BlendWeights(Node):
     outputs = {"weights": Out(types.Weights, doc="(m,) in [0, 1], smooth across flexible faces")}
 
     def compute(self, ctx, system, selection):
-        return system.weights(selection)
+        weights = system.weights(selection)
+        if not weights.any():
+            ctx.warn("every blending weight is 0: this layer will not change the animation")
+        elif (weights == 1).all():
+            ctx.warn("every blending weight is 1: this layer replaces the whole base")
+        return weights
 
 
 @register

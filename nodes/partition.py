@@ -10,6 +10,18 @@ adjacent faces that are both stiff, so they are computed in one pass with
 ``scipy.sparse.csgraph.connected_components``. Components of more than one
 face are stiff parts (they copy the source's deformation); single faces are
 flexible (they blend between stiff parts).
+
+The threshold. The paper's gamma (0.1) is a fraction of the maximum
+flexibility, which a handful of extreme faces set (a hoof, an ear that
+flaps): on Sumner's camel with the horse gallop's flexibility, 85% of the
+faces lie below 0.1 of the maximum and merge into one stiff part of 84% of
+the mesh, so a scribble on the legs selects nothing. Here gamma is by default
+a fraction of the 98th percentile of the target's flexibility
+(:func:`flexibility_threshold`), which the tail of extreme faces does not
+move: 0.08 of it cuts the camel's legs into 22-31 stiff parts, the largest
+part (the densely meshed head) holding 33% of the faces, and on the
+procedural creatures it lands near the paper's threshold (0.02-0.05 of the
+maximum). ``scale="max"`` with ``gamma=0.1`` is the paper's rule.
 """
 
 from __future__ import annotations
@@ -25,7 +37,8 @@ from animsynth.nodes.correspondence import map_face_field
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import face_adjacency
 
-GAMMA = 0.1
+GAMMA = 0.08
+SCALES = ("percentile98", "max")
 
 
 def target_flexibility(correspondence: sp.csr_matrix, source_flexibility: np.ndarray) -> np.ndarray:
@@ -43,6 +56,38 @@ def target_flexibility(correspondence: sp.csr_matrix, source_flexibility: np.nda
     return map_face_field(correspondence, source_flexibility)
 
 
+def flexibility_threshold(flexibility: np.ndarray, gamma: float, scale: str = "percentile98") -> float:
+    """The flexibility below which faces are stiff: ``gamma`` times a scale of the field.
+
+    Parameters
+    ----------
+    flexibility : (m,) float array, the target's flexibility
+    gamma : float, the fraction of the scale
+    scale : "percentile98" (the 98th percentile, robust to a few extreme faces) or
+        "max" (the paper's)
+
+    Returns
+    -------
+    float; unchanged when the field is multiplied by a positive constant, up to that
+    constant, so the partition does not depend on how the field was normalized.
+
+    Examples
+    --------
+    >>> flexibility = np.r_[np.zeros(97), 0.5, 0.5, 40.0]   # one extreme face
+    >>> flexibility_threshold(flexibility, 0.1, "max")
+    4.0
+    >>> round(flexibility_threshold(flexibility, 0.1), 6)
+    0.05
+    """
+    if scale not in SCALES:
+        raise InvalidInput(f"scale {scale!r} is not one of {list(SCALES)}")
+    flexibility = np.asarray(flexibility, dtype=np.float64)
+    if len(flexibility) == 0:
+        return 0.0
+    reference = flexibility.max() if scale == "max" else np.quantile(flexibility, 0.98)
+    return float(gamma * reference)
+
+
 def stiff_parts(faces: np.ndarray, flexibility: np.ndarray, gamma: float = GAMMA) -> np.ndarray:
     """Stiff part of every face, -1 for flexible faces.
 
@@ -50,7 +95,8 @@ def stiff_parts(faces: np.ndarray, flexibility: np.ndarray, gamma: float = GAMMA
     ----------
     faces : (m, 3) int array
     flexibility : (m,) float array in [0, 1]
-    gamma : float, faces below it are stiff candidates
+    gamma : float, faces below it are stiff candidates (an absolute value of the
+        field, see :func:`flexibility_threshold`)
 
     Returns
     -------
@@ -105,13 +151,25 @@ class PartitionNode(Node):
     """Stiff and flexible partitions of the target (3.2.1), from the source's flexibility."""
 
     type_id = "partition"
+    version = 2  # gamma relative to the 98th percentile
     inputs = {"flexibility": In(types.FaceField, doc="the source's (indicator node)"),
               "correspondence": In(types.Correspondence),
               "mesh": In(types.Mesh, doc="the target")}
     outputs = {"partition": Out(types.Partition)}
-    params = {"gamma": Param("float", GAMMA, range=(0.0, 1.0),
-                             doc="adjacent faces both below it merge into a stiff part")}
+    params = {"gamma": Param("float", GAMMA, range=(0.0, 10.0),
+                             doc="adjacent faces both below gamma x scale merge into a stiff part"),
+              "scale": Param("str", SCALES[0], choices=SCALES,
+                             doc="what gamma is a fraction of: the 98th percentile of the "
+                             "target's flexibility, or its maximum (the paper's, with gamma 0.1)")}
 
-    def compute(self, ctx, flexibility, correspondence, mesh, gamma):
+    def compute(self, ctx, flexibility, correspondence, mesh, gamma, scale):
         target = target_flexibility(correspondence, flexibility)
-        return Partition(stiff_parts(mesh.faces, target, gamma), target)
+        parts = stiff_parts(mesh.faces, target, flexibility_threshold(target, gamma, scale))
+        sizes = np.bincount(parts[parts >= 0])
+        if len(sizes) == 0:
+            ctx.warn("no stiff part: every face is flexible, so no scribble can select "
+                     "anything; raise gamma")
+        elif sizes.max() > 0.9 * len(parts):
+            ctx.warn(f"one stiff part holds {sizes.max() / len(parts):.0%} of the faces, so "
+                     "a scribble selects it whole or not at all; lower gamma to cut it")
+        return Partition(parts, target)

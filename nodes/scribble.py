@@ -188,6 +188,44 @@ def selected_faces(parts: np.ndarray, scribbled: np.ndarray) -> np.ndarray:
     return selected
 
 
+def selection_warning(parts: np.ndarray, scribbled: np.ndarray, selected: np.ndarray) -> str | None:
+    """Why a selection is probably not what its scribble meant, or None.
+
+    Parameters
+    ----------
+    parts : (m,) int array, stiff part per face, -1 flexible
+    scribbled : (m,) bool array, the raw scribble
+    selected : (m,) bool array, :func:`selected_faces` of the two
+
+    Returns
+    -------
+    str: the scribble marks nothing; it selects nothing (naming the stiff part
+    that outvoted it: the part it covers most and the share it covers); or it
+    selects every face. None otherwise.
+    """
+    m = len(parts)
+    if not scribbled.any():
+        return "the scribble marks no face, so nothing is selected: check its units and place"
+    if selected.all():
+        return f"the selection is every one of the {m} faces: the layer replaces the base everywhere"
+    if selected.any():
+        return None
+    stiff = parts >= 0
+    touched = parts[scribbled & stiff]
+    flexible = int((scribbled & ~stiff).sum())
+    if len(touched) == 0:
+        return (f"the scribble marks {int(scribbled.sum())} faces, all flexible, so nothing is "
+                "selected: only stiff parts are selected; raise the partition's gamma")
+    marked = np.bincount(touched, minlength=int(parts.max()) + 1)
+    size = np.bincount(parts[stiff], minlength=len(marked))
+    part = int(np.argmax(marked))
+    return (f"the scribble marks {int(scribbled.sum())} faces but selects none: a stiff part is "
+            f"selected when more than half of it is marked, and the part it marks most "
+            f"(part {part}, {size[part]} faces) is only {marked[part] / size[part]:.0%} marked"
+            + (f" ({flexible} marked faces are flexible and never selected)" if flexible else "")
+            + "; cover more of that part, or lower the partition's gamma to cut smaller parts")
+
+
 def parse_spheres(spheres: list) -> list[tuple[list[float], float]]:
     """``[[x, y, z, radius], ...]`` from a graph file as (center, radius) pairs."""
     if any(not isinstance(s, list) or len(s) != 4 for s in spheres):
@@ -235,4 +273,8 @@ class Select(Node):
     outputs = {"selection": Out(types.Selection, doc="(m,) bool, whole stiff parts")}
 
     def compute(self, ctx, partition, scribble):
-        return selected_faces(partition.parts, scribble)
+        selected = selected_faces(partition.parts, scribble)
+        message = selection_warning(partition.parts, np.asarray(scribble, dtype=bool), selected)
+        if message:
+            ctx.warn(message)
+        return selected

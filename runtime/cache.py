@@ -292,12 +292,15 @@ class DiskCache:
         return found
 
     def trim(self) -> int:
-        """Evict least recently used entries until the folder is within ``max_bytes``.
+        """Evict least recently used entries until the folder is within ``max_bytes``, and
+        remove the temporary files of killed writers.
 
         Returns
         -------
         int, the number of entries evicted.
         """
+        for folder in [self.root / "runs", *(self.root / "objects").glob("??")]:
+            remove_leftovers(folder)  # of processes killed while writing an entry
         entries = sorted(self.entries())
         total = sum(size for _, _, size in entries)
         evicted = 0
