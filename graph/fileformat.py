@@ -10,6 +10,7 @@ that loads saves back to the same JSON.
 
 from __future__ import annotations
 
+import bisect
 import json
 import re
 from pathlib import Path
@@ -57,7 +58,8 @@ def graph_from_text(text: str, path: Path,
                                         + suggest(node_id, graph.nodes)))
         problems += graph_problems(graph)
     if problems:
-        raise GraphError([_with_line(p, text) for p in problems], str(path))
+        locator = _Locator(text)
+        raise GraphError([_with_line(p, locator) for p in problems], str(path))
     return graph
 
 
@@ -85,29 +87,52 @@ def _nodes_usable(data: Any) -> bool:
                for n in data["nodes"].values())
 
 
-def _with_line(problem: Problem, text: str) -> Problem:
+def _with_line(problem: Problem, locator: _Locator) -> Problem:
     """The problem with the line of the JSON key its location ends at, where findable."""
-    line = _line_of(problem.location, text)
+    line = locator.line_of(problem.location)
     return problem if line is None else Problem(f"line {line}: {problem.location}", problem.message)
 
 
-def _line_of(location: str, text: str) -> int | None:
-    # Find each key of the dotted path inside the value of the previous one.
-    start, end, found = 0, len(text), None
-    for key in location.split("."):
-        match = re.compile(r'"' + re.escape(key) + r'"\s*:').search(text, start, end)
-        if match is None:
-            break
-        found = match.start()
-        start, end = match.end(), _value_end(text, match.end())
-    return None if found is None else text.count("\n", 0, found) + 1
+class _Locator:
+    """Finds the line of a dotted location (``nodes.warp.params.weight``) in a JSON text.
+
+    The text is scanned once: every ``"key":`` and where each bracket closes. A
+    location is then found key by key inside the previous key's value with binary
+    searches, so locating every problem of a graph with thousands of them costs
+    little more than one scan.
+    """
+
+    _KEY = re.compile(r'"((?:[^"\\\n]|\\.)*)"\s*:')
+
+    def __init__(self, text: str) -> None:
+        self.text = text
+        self.keys: dict[str, list[tuple[int, int]]] = {}  # key -> [(key start, value start)]
+        for match in self._KEY.finditer(text):
+            self.keys.setdefault(match.group(1), []).append((match.start(), match.end()))
+        self.closing = _closing_brackets(text)
+        self.newlines = [i for i, char in enumerate(text) if char == "\n"]
+
+    def line_of(self, location: str) -> int | None:
+        start, end, found = 0, len(self.text), None
+        for key in location.split("."):
+            positions = self.keys.get(key, [])
+            index = bisect.bisect_left(positions, (start, -1))
+            if index == len(positions) or positions[index][0] >= end:
+                break
+            found, value = positions[index]
+            start, end = value, self._value_end(value)
+        return None if found is None else bisect.bisect_left(self.newlines, found) + 1
+
+    def _value_end(self, start: int) -> int:
+        while start < len(self.text) and self.text[start] in " \t\r\n":
+            start += 1
+        return self.closing.get(start, start)
 
 
-def _value_end(text: str, start: int) -> int:
-    """Where the JSON value starting at or after ``start`` ends (brackets matched)."""
-    depth, in_string, escaped = 0, False, False
-    for index in range(start, len(text)):
-        char = text[index]
+def _closing_brackets(text: str) -> dict[int, int]:
+    """Offset of every ``{`` or ``[`` outside strings -> the offset just past its match."""
+    closing, stack, in_string, escaped = {}, [], False, False
+    for index, char in enumerate(text):
         if in_string:
             if escaped:
                 escaped = False
@@ -118,11 +143,7 @@ def _value_end(text: str, start: int) -> int:
         elif char == '"':
             in_string = True
         elif char in "{[":
-            depth += 1
-        elif char in "}]":
-            depth -= 1
-            if depth <= 0:
-                return index + 1
-        elif depth == 0 and char in ",":
-            return index
-    return len(text)
+            stack.append(index)
+        elif char in "}]" and stack:
+            closing[stack.pop()] = index + 1
+    return closing

@@ -41,6 +41,7 @@ from animsynth.nodes.mesh import (
     SPDSolver,
     bounding_box_diagonal,
     check_mesh,
+    face_areas,
     point_tree,
     vertex_normals,
 )
@@ -50,7 +51,30 @@ MARKER_WEIGHT = 1e4
 # Closest-point weights of the surface fit, one solve each, on unit-diagonal
 # meshes: a gentle start lets the markers and the smoothness settle the shape
 # before the fit pulls hard (as in Sumner & Popovic's correspondence phase).
-FIT_SCHEDULE = (1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0)
+# The last weight is repeated: each repeat re-matches the closest points, and five
+# steps at 1000 let the fit converge (horse -> camel: 1.46% -> 1.43% of the diagonal
+# with 107 markers, 1.79% -> 1.73% with 17); pulling harder than 1000 folded more.
+FIT_SCHEDULE = (1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0)
+
+# Markers closer than this many edge lengths (the mean length of the edges at the
+# two vertices) on one mesh are crowded there...
+CROWDED_EDGES = 2.0
+# ... and worth a warning when, relative to the meshes' diagonals, they lie more
+# than this many times farther apart on the other mesh: the warp must stretch the
+# few faces between them by that factor (or tear them). Close on both meshes is
+# harmless, and different proportions are normal: the horse -> camel set has a pair
+# 0.7 edge lengths apart on the horse and 1.1 on the camel, and one 1.7 edge lengths
+# apart on the camel that is 4 times farther apart on the horse.
+CROWDED_SPREAD = 10.0
+
+# A warped mesh whose surface area is below this fraction of the target's (or above
+# its inverse) has collapsed to next to nothing (markers on a few nearby points).
+# Least squares meshes always shrink between markers, and by much with few markers:
+# to 63% of the camel's area with the 107 horse -> camel markers, 30% with 17, and
+# to 4% to 33% in graphs/monster.json, whose layers each match one part of the
+# monster with a handful of landmarks and work as intended; so only a far smaller
+# ratio is a sign of a broken warp.
+COLLAPSED_AREA = 0.02
 
 # How many nearest target vertices to look among for one with a compatible normal.
 FIT_CANDIDATES = 8
@@ -206,7 +230,7 @@ def warp_meshes(
     target_faces: np.ndarray,
     markers: np.ndarray,
     weight: float = MARKER_WEIGHT,
-    refine: bool = False,
+    refine: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Both meshes warped to the target markers' positions (section 3.1.2).
 
@@ -262,9 +286,11 @@ def fit_to_surface(
     the nearest warped-target vertex whose normal is less than 90 degrees
     from v'_i's (point-to-plane matching, so the source slides along the
     surface instead of clumping on target vertices); vertices without such a
-    neighbour are left free. c grows over ``schedule``. With 17 horse-camel
-    markers this brings the transfer error from about 2.3% to 1.8% of the
-    camel's diagonal.
+    neighbour are left free. c grows over ``schedule``, then holds while the
+    closest points settle. On horse -> camel it brings the transfer error from
+    2.35% to 1.72% of the camel's diagonal with 17 markers, where the plain
+    warp collapses both meshes to sheets and threads, and from 1.55% to 1.43%
+    with 107; it is the warp node's default.
 
     Parameters
     ----------
@@ -311,11 +337,161 @@ def fit_to_surface(
     return fitted
 
 
+def mean_edge_lengths(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Mean length of the edges at every vertex (each interior edge counted twice).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+
+    Returns
+    -------
+    (n,) float array; 0 for vertices no face uses.
+    """
+    start, end = faces.ravel(), np.roll(faces, -1, axis=1).ravel()
+    length = np.linalg.norm(vertices[start] - vertices[end], axis=1)
+    n = len(vertices)
+    total = np.bincount(start, length, n) + np.bincount(end, length, n)
+    count = np.bincount(start, minlength=n) + np.bincount(end, minlength=n)
+    return np.divide(total, count, out=np.zeros(n), where=count > 0)
+
+
+def crowded_marker_pairs(
+    source_vertices: np.ndarray,
+    source_faces: np.ndarray,
+    target_vertices: np.ndarray,
+    target_faces: np.ndarray,
+    markers: np.ndarray,
+) -> list[tuple[int, int, str, float, float]]:
+    """Marker pairs crowded on one mesh but spread out on the other.
+
+    Two markers are crowded on a mesh when they lie within ``CROWDED_EDGES``
+    edge lengths of each other there (the mean edge length at their two
+    vertices, so the test follows the local resolution); the pair is reported
+    when, measured in each mesh's bounding-box diagonal, it is more than
+    ``CROWDED_SPREAD`` times farther apart on the other mesh. Rows that repeat
+    a pair exactly are harmless and not reported.
+
+    Parameters
+    ----------
+    source_vertices : (n_s, 3) float array
+    source_faces : (m_s, 3) int array
+    target_vertices : (n_t, 3) float array
+    target_faces : (m_t, 3) int array
+    markers : (q, 2) int array, rows (source vertex, target vertex)
+
+    Returns
+    -------
+    list of (first row, second row, mesh where crowded ("source" or "target"),
+    distance there in edge lengths, spread factor on the other mesh)
+    """
+    meshes = {"source": (source_vertices, source_faces, markers[:, 0]),
+              "target": (target_vertices, target_faces, markers[:, 1])}
+    relative = {}
+    pairs = {}
+    for side, (vertices, faces, ids) in meshes.items():
+        points = vertices[ids]
+        edges = mean_edge_lengths(vertices, faces)[ids]
+        # Candidates: every pair within the largest crowding distance of the mesh.
+        near = point_tree(points).query_pairs(CROWDED_EDGES * float(edges.max(initial=0.0)),
+                                              output_type="ndarray")
+        distance = np.linalg.norm(points[near[:, 0]] - points[near[:, 1]], axis=1)
+        unit = 0.5 * (edges[near[:, 0]] + edges[near[:, 1]])
+        crowded = distance < CROWDED_EDGES * unit
+        pairs[side] = (near[crowded], distance[crowded] / np.maximum(unit[crowded], 1e-300))
+        relative[side] = (points, bounding_box_diagonal(vertices))
+    found = []
+    for side, other in (("source", "target"), ("target", "source")):
+        near, in_edges = pairs[side]
+        points, diagonal = relative[side]
+        other_points, other_diagonal = relative[other]
+        here = np.linalg.norm(points[near[:, 0]] - points[near[:, 1]], axis=1) / diagonal
+        there = np.linalg.norm(other_points[near[:, 0]] - other_points[near[:, 1]], axis=1)
+        there = there / other_diagonal
+        with np.errstate(divide="ignore", invalid="ignore"):
+            spread = there / here
+        # 0 / 0: the same pair twice, a duplicate row, not a conflict.
+        flagged = (there > 0) & (spread > CROWDED_SPREAD)
+        for (a, b), edges, factor in zip(near[flagged], in_edges[flagged], spread[flagged]):
+            found.append((int(a), int(b), side, float(edges), float(factor)))
+    return sorted(found)
+
+
+def collapse_ratios(source_warped: np.ndarray, source_faces: np.ndarray,
+                    target_warped: np.ndarray, target_vertices: np.ndarray,
+                    target_faces: np.ndarray) -> dict[str, float]:
+    """Surface area of each warped mesh over the target's (section 3.1.2).
+
+    Parameters
+    ----------
+    source_warped : (n_s, 3) float array
+    source_faces : (m_s, 3) int array
+    target_warped : (n_t, 3) float array
+    target_vertices : (n_t, 3) float array, the target before the warp
+    target_faces : (m_t, 3) int array
+
+    Returns
+    -------
+    {"source": float, "target": float}; near 1 for a warp that kept the
+    target's size, well below it for meshes shrunk to sheets and threads.
+    """
+    area = face_areas(target_vertices, target_faces).sum()
+    if area <= 0:
+        return {"source": 1.0, "target": 1.0}
+    return {"source": float(face_areas(source_warped, source_faces).sum() / area),
+            "target": float(face_areas(target_warped, target_faces).sum() / area)}
+
+
+def warp_warnings(source_vertices: np.ndarray, source_faces: np.ndarray,
+                  target_vertices: np.ndarray, target_faces: np.ndarray, markers: np.ndarray,
+                  source_warped: np.ndarray, target_warped: np.ndarray) -> list[str]:
+    """What a user should hear about a warp: crowded markers, collapsed meshes.
+
+    Parameters
+    ----------
+    source_vertices, source_faces, target_vertices, target_faces : the meshes before
+        the warp, (n, 3) float and (m, 3) int arrays
+    markers : (q, 2) int array, rows (source vertex, target vertex)
+    source_warped : (n_s, 3) float array, target_warped : (n_t, 3) float array
+
+    Returns
+    -------
+    list of str, empty for a sound warp
+    """
+    messages = []
+    crowded = crowded_marker_pairs(source_vertices, source_faces, target_vertices,
+                                   target_faces, markers)
+    if crowded:
+        shown = "; ".join(
+            f"markers {a} and {b} ({side} vertices {markers[a, column]} and "
+            f"{markers[b, column]}: {edges:.1f} edge lengths apart, {factor:.0f}x farther "
+            "on the other mesh)"
+            for a, b, side, edges, factor in crowded[:5]
+            for column in [0 if side == "source" else 1]
+        )
+        more = f" and {len(crowded) - 5} more" if len(crowded) > 5 else ""
+        messages.append(f"{len(crowded)} marker pair(s) crowded on one mesh but spread "
+                        f"out on the other: {shown}{more}; the warp must tear the faces "
+                        "between them: check the pairs, or drop one of each")
+    ratios = collapse_ratios(source_warped, source_faces, target_warped, target_vertices,
+                             target_faces)
+    for side, ratio in ratios.items():
+        if not COLLAPSED_AREA <= ratio <= 1 / COLLAPSED_AREA:
+            how = "collapsed" if ratio < 1 else "blew up"
+            messages.append(f"the warped {side} {how}: its surface area is {ratio:.2f} times "
+                            "the target's (thin sheets and threads match faces poorly); add "
+                            "markers, e.g. at the ends of limbs, ears and tail")
+    return messages
+
+
 @register
 class Warp(Node):
     """Least squares meshes of source and target pinned at the target markers (3.1.2)."""
 
     type_id = "warp"
+    # 2: refine by default, five closing steps at full closeness instead of one.
+    version = 2
     inputs = {"source": In(types.Mesh), "target": In(types.Mesh),
               "markers": In(types.Markers, doc="(source vertex, target vertex) pairs")}
     outputs = {"source": Out(types.Mesh, doc="the source warped toward the target's shape"),
@@ -323,12 +499,18 @@ class Warp(Node):
     params = {
         "weight": Param("float", MARKER_WEIGHT, range=(1e-6, 1e12),
                         doc="w of Eq. 2, on meshes scaled to a unit diagonal"),
-        "refine": Param("bool", False, doc="fit the warped source to the warped target's "
-                        "surface (iterated closest points; helps with few markers)"),
+        "refine": Param("bool", True, doc="fit the warped source to the warped target's "
+                        "surface (iterated closest points, not in the paper; false: the "
+                        "paper's warp alone)"),
     }
 
     def compute(self, ctx, source, target, markers, weight, refine):
         source_warped, target_warped = warp_meshes(source.vertices, source.faces, target.vertices,
                                                    target.faces, markers, weight, refine)
+        for message in warp_warnings(source.vertices, source.faces, target.vertices,
+                                     target.faces, check_markers(markers, source.n_vertices,
+                                                                 target.n_vertices),
+                                     source_warped, target_warped):
+            ctx.warn(message)
         return {"source": Mesh(source_warped, source.faces),
                 "target": Mesh(target_warped, target.faces)}

@@ -1,8 +1,8 @@
 """Horse -> camel plain deformation transfer against Sumner & Popovic's camels (slow).
 
 Pipeline: the graph file ``graphs/horse-camel.json`` as users run it: warp
-(section 3.1.2, optionally refined by the closest-point fit), correspondence
-(3.1.3), source gradients averaged onto the camel, everything selected (no
+(section 3.1.2, refined by the closest-point fit unless ``refine`` is off),
+correspondence (3.1.3, kernel-weighted), source gradients averaged onto the camel, everything selected (no
 blending), Eq. 6 solved by ``transfer``. Each result
 is compared with the published camel pose after removing both meshes' mean
 translation (the anchor fixes an arbitrary absolute position).
@@ -109,17 +109,21 @@ def test_107_markers_beat_public_reimplementations(refine):
     assert s.errors.mean() < 1.82
 
 
-def test_107_markers_refined_fold_less_than_public_peer():
+def test_107_markers_with_the_graphs_defaults_reach_target_accuracy():
+    # graphs/horse-camel.json as it is (refined warp, kernel-weighted correspondence):
+    # 1.429% and 19.9 folded faces a pose when written; 1.462% and 21.3 before.
     s, _ = _scored(107, True)
-    assert s.folds.mean() < 41
+    assert s.errors.mean() < 1.445
+    assert s.folds.mean() < 20.5
 
 
 def test_17_markers_refined_reach_target_accuracy():
+    # 1.723% and 25.9 folds when written; 1.789% and 27.3 before.
     s, finite = _scored(17, True)
     _report("17 markers, refine=True", s)
     assert finite
-    assert s.errors.mean() < 2.1
-    assert s.folds.mean() < 41
+    assert s.errors.mean() < 1.745
+    assert s.folds.mean() < 27
 
 
 def test_17_markers_plain_warp_is_improved_by_refinement():
@@ -127,6 +131,7 @@ def test_17_markers_plain_warp_is_improved_by_refinement():
     _report("17 markers, refine=False", plain)
     refined, _ = _scored(17, True)
     assert finite
-    # The paper's warp alone lands near 2.3% with this sparse set; the fit must help.
+    # The paper's warp alone collapses these meshes to sheets and threads (2.4%);
+    # the fit must help by far.
     assert plain.errors.mean() < 2.5
-    assert refined.errors.mean() < plain.errors.mean() - 0.2
+    assert refined.errors.mean() < plain.errors.mean() - 0.5

@@ -315,6 +315,12 @@ def test_results_do_not_depend_on_units(tmp_path, tube):
         Mesh(target.vertices * 1000, target.faces), pairs).run()
     assert metres.ok and millimetres.ok
     a, b = metres["corr"], millimetres["corr"]
-    assert (a != b).nnz == 0 and a.nnz > target.n_faces  # the same averaging, face for face
+    # The same averaging, face for face; the weights are Gaussians of distances over
+    # face sizes, computed in each unit, so they agree to the precision of the warp
+    # (least squares solved in each unit), not bit for bit.
+    assert a.nnz > target.n_faces
+    np.testing.assert_array_equal(a.indices, b.indices)
+    np.testing.assert_array_equal(a.indptr, b.indptr)
+    assert abs(a - b).max() < 1e-5
     np.testing.assert_allclose(millimetres["result"].frames, 1000 * metres["result"].frames,
                                rtol=1e-6, atol=1e-6 * 1000 * bounding_box_diagonal(target.vertices))

@@ -5,7 +5,15 @@ from synthetic import bending_tube, face_like
 
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.mesh import bounding_box_diagonal
-from animsynth.nodes.warp import least_squares_mesh, mean_value_laplacian, warp_meshes
+from animsynth.nodes.warp import (
+    Warp,
+    collapse_ratios,
+    crowded_marker_pairs,
+    least_squares_mesh,
+    mean_value_laplacian,
+    warp_meshes,
+    warp_warnings,
+)
 
 
 def test_mean_value_weights_of_equilateral_triangle():
@@ -112,3 +120,54 @@ def test_markers_out_of_range_are_rejected():
     tube = bending_tube().animation.reference
     with pytest.raises(InvalidInput, match="target vertex 99999"):
         warp_meshes(tube.vertices, tube.faces, tube.vertices, tube.faces, np.array([[0, 99999]]))
+
+
+def test_refinement_is_the_default_of_node_and_kernel():
+    # Measured on horse -> camel: 1.43% instead of 1.57% of the diagonal with 107
+    # markers, 1.72% instead of 2.42% with 17 (tests/test_horse_camel.py).
+    assert Warp.params["refine"].default is True
+    tube = bending_tube()
+    source = tube.animation.reference
+    bent = tube.animation.frames[-1]
+    markers = np.stack([np.arange(0, source.n_vertices, 97)] * 2, axis=1)
+    default = warp_meshes(source.vertices, source.faces, bent, source.faces, markers)
+    refined = warp_meshes(source.vertices, source.faces, bent, source.faces, markers, refine=True)
+    np.testing.assert_array_equal(default[0], refined[0])
+
+
+def test_markers_crowded_on_one_mesh_but_spread_on_the_other_are_named():
+    mesh = face_like(subdivisions=3).mesh
+    edge = np.linalg.norm(mesh.vertices[mesh.faces[:, 0]] - mesh.vertices[mesh.faces[:, 1]], axis=1)
+    # Two adjacent source vertices paired with two target vertices far apart.
+    a, b = mesh.faces[0, 0], mesh.faces[0, 1]
+    far = int(np.argmax(np.linalg.norm(mesh.vertices - mesh.vertices[a], axis=1)))
+    spread = np.array([[a, a], [b, far], [far, b]])
+    found = crowded_marker_pairs(mesh.vertices, mesh.faces, mesh.vertices, mesh.faces, spread)
+    # Rows 0 and 1 are neighbours on the source, rows 0 and 2 on the target.
+    assert [(first, second, side) for first, second, side, _, _ in found] == [
+        (0, 1, "source"), (0, 2, "target")]
+    assert found[0][3] < 2 and found[0][4] > 10
+    message = warp_warnings(mesh.vertices, mesh.faces, mesh.vertices, mesh.faces, spread,
+                            mesh.vertices, mesh.vertices)
+    assert len(message) == 1 and message[0].startswith("2 marker pair(s) crowded on one mesh")
+    assert f"markers 0 and 1 (source vertices {a} and {b}:" in message[0]
+    assert f"markers 0 and 2 (target vertices {a} and {b}:" in message[0]
+    # The same two neighbours on both meshes, and a repeated row, are fine.
+    consistent = np.array([[a, a], [b, b], [b, b], [far, far]])
+    assert crowded_marker_pairs(mesh.vertices, mesh.faces, mesh.vertices, mesh.faces, consistent) == []
+    assert edge.min() > 0
+
+
+def test_a_collapsed_warp_is_reported_with_the_mesh_and_its_area_ratio():
+    mesh = face_like(subdivisions=3).mesh
+    shrunk = 0.1 * (mesh.vertices - mesh.vertices.mean(axis=0))
+    ratios = collapse_ratios(shrunk, mesh.faces, mesh.vertices, mesh.vertices, mesh.faces)
+    np.testing.assert_allclose([ratios["source"], ratios["target"]], [0.01, 1.0])
+    markers = np.array([[0, 0], [300, 300]])
+    messages = warp_warnings(mesh.vertices, mesh.faces, mesh.vertices, mesh.faces, markers,
+                             shrunk, mesh.vertices)
+    assert messages == ["the warped source collapsed: its surface area is 0.01 times the "
+                        "target's (thin sheets and threads match faces poorly); add markers, "
+                        "e.g. at the ends of limbs, ears and tail"]
+    assert warp_warnings(mesh.vertices, mesh.faces, mesh.vertices, mesh.faces, markers,
+                         mesh.vertices, mesh.vertices) == []
