@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from animsynth.graph.errors import GraphError, Problem
+from animsynth.graph.footprint import special_file_problem
 from animsynth.graph.model import Graph, NodeSpec
 from animsynth.graph.registry import suggest
 from animsynth.graph.scratch import atomic_write
@@ -33,10 +34,22 @@ def load_graph(path: str | Path, overrides: list[tuple[str, str, Any]] = ()) -> 
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        problem = special_file_problem(path)
+        if problem:
+            raise GraphError([Problem("(file)", f"cannot read: {problem}")], str(path))
+        with open(path, "rb") as handle:
+            data = handle.read(MAX_GRAPH_BYTES + 1)
+        if len(data) > MAX_GRAPH_BYTES:
+            raise GraphError([Problem("(file)", f"larger than {MAX_GRAPH_BYTES >> 20} MB; "
+                                      "a graph file names its data, it does not hold it")],
+                             str(path))
+        text = data.decode("utf-8")
     except (OSError, UnicodeDecodeError) as error:
         raise GraphError([Problem("(file)", f"cannot read: {error}")], str(path)) from None
     return graph_from_text(text, path, overrides)
+
+
+MAX_GRAPH_BYTES = 64 << 20
 
 
 def graph_from_text(text: str, path: Path,
@@ -56,11 +69,20 @@ def graph_from_text(text: str, path: Path,
             else:
                 problems.append(Problem(f"--set {node_id}.{param}", f"no node {node_id!r}"
                                         + suggest(node_id, graph.nodes)))
-        problems += graph_problems(graph)
+        problems += [_at_override(p, overrides) for p in graph_problems(graph)]
     if problems:
         locator = _Locator(text)
-        raise GraphError([_with_line(p, locator) for p in problems], str(path))
+        raise GraphError([p if p.location.startswith("--set") else _with_line(p, locator)
+                          for p in problems], str(path))
     return graph
+
+
+def _at_override(problem: Problem, overrides: list[tuple[str, str, Any]]) -> Problem:
+    """A problem of a parameter set on the command line, located there, not in the file."""
+    for node_id, param, _ in overrides:
+        if problem.location == f"nodes.{node_id}.params.{param}":
+            return Problem(f"--set {node_id}.{param}", problem.message)
+    return problem
 
 
 def graph_from_json(data: dict[str, Any], base_dir: str | Path) -> Graph:
@@ -82,8 +104,14 @@ def _nodes_usable(data: Any) -> bool:
     """Whether the node entries are well-formed enough to check one by one."""
     if not isinstance(data, dict) or not isinstance(data.get("nodes"), dict):
         return False
+    def reference_list(value: Any) -> bool:
+        return isinstance(value, str) or (isinstance(value, list)
+                                          and all(isinstance(v, str) for v in value))
+
     return all(isinstance(n, dict) and isinstance(n.get("type"), str)
                and isinstance(n.get("params", {}), dict) and isinstance(n.get("inputs", {}), dict)
+               and all(reference_list(v) for v in n.get("inputs", {}).values())
+               and isinstance(n.get("cache", ""), str)
                for n in data["nodes"].values())
 
 

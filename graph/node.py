@@ -57,6 +57,9 @@ class Param:
     range : (low, high) inclusive bounds for numbers, either may be None.
     choices : the allowed values, for ``str``.
     items : the kind of each element, for ``list``.
+    length : the number of elements, for ``list``, when fixed (an axis: 3).
+    item_length : for a ``list`` of lists: each element is a list of this many
+        values of kind ``items`` (spheres ``[x, y, z, radius]``: 4).
     doc : one line for the catalog.
     """
 
@@ -65,6 +68,8 @@ class Param:
     range: tuple[float | None, float | None] | None = None
     choices: tuple | None = None
     items: str | None = None
+    length: int | None = None
+    item_length: int | None = None
     doc: str = ""
 
     def __post_init__(self) -> None:
@@ -83,6 +88,8 @@ class Param:
             return None
         if self.kind == "float":
             return float(value)
+        if self.kind == "list" and self.item_length is not None:
+            return [[_coerce_item(self.items, v) for v in item] for item in value]
         if self.kind == "list":
             return [_coerce_item(self.items, v) for v in value]
         return value
@@ -94,7 +101,17 @@ class Param:
         problem = _check_kind(self.kind, value)
         if problem:
             return problem
-        if self.kind == "list" and self.items:
+        if self.kind == "list" and self.length is not None and len(value) != self.length:
+            return f"expected {self.length} values, got {len(value)}"
+        if self.kind == "list" and self.item_length is not None:
+            for i, item in enumerate(value):
+                if not isinstance(item, list) or len(item) != self.item_length:
+                    return f"item {i}: expected a list of {self.item_length} values"
+                for j, element in enumerate(item):
+                    problem = _check_kind(self.items, element) if self.items else None
+                    if problem:
+                        return f"item {i}[{j}]: {problem}"
+        elif self.kind == "list" and self.items:
             for i, item in enumerate(value):
                 problem = _check_kind(self.items, item)
                 if problem:
@@ -112,6 +129,10 @@ class Param:
     def describe(self) -> str:
         """The parameter's kind, default and limits in one line."""
         text = self.kind if not self.items else f"list of {self.items}"
+        if self.item_length is not None:
+            text = f"list of [{self.item_length} x {self.items}]"
+        elif self.length is not None:
+            text += f" ({self.length} values)"
         if not self.required:
             text += f", default {self.default!r}"
         else:
@@ -124,6 +145,57 @@ class Param:
         return text
 
 
+# Bounds on what a parameter value may hold, so that a hostile graph file cannot ask
+# for unbounded work before a node has even looked at it.
+MAX_NESTING = 16
+MAX_ITEMS = 10_000_000
+INT64 = (-(1 << 63), (1 << 63) - 1)
+NAME_MAX = 255  # bytes in one file name on the usual file systems
+
+
+def json_value_problem(value: AnyValue) -> str | None:
+    """Why a JSON value cannot be a parameter: a NaN or infinite number, an integer
+    beyond 64 bits, text that is not valid Unicode, nesting deeper than
+    :data:`MAX_NESTING` or more than :data:`MAX_ITEMS` items; or None.
+
+    Examples
+    --------
+    >>> json_value_problem([[0, 0, 0, float("nan")]])
+    'item [0][3]: expected a finite number, got nan'
+    >>> json_value_problem({"radius": 2 ** 70})
+    "item ['radius']: 1180591620717411303424 does not fit in 64 bits"
+    """
+    stack, seen = [(value, "", 0)], 0
+    while stack:
+        item, where, depth = stack.pop()
+        seen += 1
+        if seen > MAX_ITEMS:
+            return f"more than {MAX_ITEMS} items"
+        prefix = f"item {where}: " if where else ""
+        if isinstance(item, bool) or item is None:
+            continue
+        if isinstance(item, float) and not math.isfinite(item):
+            return f"{prefix}expected a finite number, got {item!r}"
+        if isinstance(item, int) and not INT64[0] <= item <= INT64[1]:
+            return f"{prefix}{item} does not fit in 64 bits"
+        if isinstance(item, str) and _not_unicode(item):
+            return f"{prefix}text with a character that is not valid Unicode (a lone surrogate)"
+        if isinstance(item, (list, dict)):
+            if depth >= MAX_NESTING:
+                return f"{prefix}nested more than {MAX_NESTING} levels deep"
+            pairs = enumerate(item) if isinstance(item, list) else item.items()
+            stack.extend((v, f"{where}[{k!r}]", depth + 1) for k, v in reversed(list(pairs)))
+    return None
+
+
+def _not_unicode(text: str) -> bool:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return True
+    return False
+
+
 def _check_kind(kind: str, value: AnyValue) -> str | None:
     if kind == "float":
         if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -133,6 +205,8 @@ def _check_kind(kind: str, value: AnyValue) -> str | None:
     elif kind == "int":
         if isinstance(value, bool) or not isinstance(value, int):
             return f"expected an integer, got {_json_kind(value)}"
+        if not INT64[0] <= value <= INT64[1]:
+            return f"{value} does not fit in 64 bits"
     elif kind == "bool":
         if not isinstance(value, bool):
             return f"expected true or false, got {_json_kind(value)}"
@@ -141,9 +215,22 @@ def _check_kind(kind: str, value: AnyValue) -> str | None:
             return f"expected a string, got {_json_kind(value)}"
         if kind != "str" and not value:
             return "expected a path, got an empty string"
+        if _not_unicode(value):
+            return "text with a character that is not valid Unicode (a lone surrogate)"
+        if kind != "str":
+            if "\0" in value:
+                return "a path cannot contain a NUL character"
+            long = [part for part in value.replace("\\", "/").split("/")
+                    if len(part.encode("utf-8")) > NAME_MAX]
+            if long:
+                return (f"the file name {long[0][:40]!r}... is longer than {NAME_MAX} bytes, "
+                        "which file systems refuse")
     elif kind == "list":
         if not isinstance(value, list):
             return f"expected a list, got {_json_kind(value)}"
+        return json_value_problem(value)
+    elif kind == "json":
+        return json_value_problem(value)
     return None
 
 

@@ -237,8 +237,8 @@ def overwrite_problems(graph: Graph, extra: dict[str, Written] | None = None) ->
             continue
         for name, value in spec.params.items():
             param = node_type.params.get(name)
-            if param is None or not isinstance(value, str) or not value or "\0" in value:
-                continue
+            if param is None or not isinstance(value, str) or param.check(value):
+                continue  # an unusable path is reported by param_problems
             where = f"nodes.{spec.id}.params.{name}"
             path = str(graph.resolve_path(value))
             try:

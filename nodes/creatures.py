@@ -703,6 +703,9 @@ def landmark_markers(source: dict[str, int], target: dict[str, int],
 # Nodes.
 
 
+MAX_POSITION_VALUES = 250_000_000
+
+
 @register
 class CreatureNode(Node):
     """A procedural creature: closed mesh, skeleton-driven (or regional) motion, landmarks."""
@@ -720,14 +723,24 @@ class CreatureNode(Node):
             + " ('default': the kind's first; 'rest': none)"),
         "frames": Param("int", 48, range=(1, 100000), doc="number of frames"),
         "fps": Param("float", 24.0, range=(1e-3, 1e4), doc="frames per second"),
-        "seed": Param("int", 0, range=(0, None), doc="varies the proportions, reproducibly"),
+        "seed": Param("int", 0, range=(0, 2**32 - 1), doc="varies the proportions, reproducibly"),
         "triangles": Param("int", 5000, range=(2000, 2000000),
                            doc="face count to aim for (within ~5% from 3000 up)"),
-        "size": Param("float", 1.0, range=(1e-6, None), doc="overall scale (1: about 2 units)"),
+        "size": Param("float", 1.0, range=(1e-6, 1e6), doc="overall scale (1: about 2 units)"),
         "girth": Param("float", 1.0, range=(0.8, 1.25), doc="thickness of every bone"),
         "variation": Param("float", 0.08, range=(0.0, 0.2),
                            doc="how much the seed varies bone lengths and radii"),
     }
+
+    @classmethod
+    def params_problem(cls, params):
+        # Positions take 12 bytes a vertex a frame (float32 on disk, twice that in
+        # memory), with about half as many vertices as triangles.
+        values = params["frames"] * params["triangles"] // 2 * 3
+        if values > MAX_POSITION_VALUES:
+            return (f"frames x triangles asks for {values:,} coordinates, more than the limit of "
+                    f"{MAX_POSITION_VALUES:,} (about 2 GB): fewer frames or triangles")
+        return None
 
     def compute(self, ctx, kind, motion, frames, fps, seed, triangles, size, girth,
                 variation):

@@ -66,7 +66,8 @@ class LoadMarkers(Node):
     outputs = {"markers": Out(types.Markers, doc="(p, 2) int pairs, 0-based")}
     params = {
         "path": Param("path", None, doc="text file: 'source_vertex target_vertex' a line"),
-        "pairs": Param("list", None, doc="inline pairs [[source, target], ...] instead of a file"),
+        "pairs": Param("list", None, items="int", item_length=2,
+                       doc="inline pairs [[source, target], ...] instead of a file"),
     }
 
     @classmethod
@@ -74,10 +75,9 @@ class LoadMarkers(Node):
         if (params["path"] is None) == (params["pairs"] is None):
             return "set exactly one of 'path' (a marker file) and 'pairs' (inline pairs)"
         pairs = params["pairs"]
-        if pairs is not None and not all(
-                isinstance(pair, list) and len(pair) == 2
-                and all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in pair)
-                for pair in pairs):
+        if pairs is not None and not pairs:
+            return "pairs is empty: give at least one [source_vertex, target_vertex]"
+        if pairs is not None and any(v < 0 for pair in pairs for v in pair):
             return "pairs must be [source_vertex, target_vertex] lists of non-negative integers"
         return None
 

@@ -162,9 +162,10 @@ class Pose(Node):
               "rotations": In(types.Rotations, optional=True, doc="earlier pose edits, applied first")}
     outputs = {"rotations": Out(types.Rotations, doc="(m, 4) quaternion per face")}
     params = {
-        "axis": Param("list", [0.0, 0.0, 1.0], items="float", doc="rotation axis [x, y, z]"),
+        "axis": Param("list", [0.0, 0.0, 1.0], items="float", length=3, doc="rotation axis [x, y, z]"),
         "angle": Param("float", 0.0, range=(-3600.0, 3600.0), doc="degrees, right-hand rule"),
-        "view": Param("list", None, doc="3x3 view-to-world rotation: the axis is in view "
+        "view": Param("list", None, items="float", length=3, item_length=3,
+                      doc="3x3 view-to-world rotation: the axis is in view "
                       "coordinates (e.g. the screen's) when given"),
     }
 

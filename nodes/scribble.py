@@ -226,6 +226,10 @@ def selection_warning(parts: np.ndarray, scribbled: np.ndarray, selected: np.nda
             + "; cover more of that part, or lower the partition's gamma to cut smaller parts")
 
 
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def parse_spheres(spheres: list) -> list[tuple[list[float], float]]:
     """``[[x, y, z, radius], ...]`` from a graph file as (center, radius) pairs."""
     if any(not isinstance(s, list) or len(s) != 4 for s in spheres):
@@ -250,12 +254,27 @@ class Scribble(Node):
     params = {
         "faces": Param("list", [], items="int", doc="face ids"),
         "vertices": Param("list", [], items="int", doc="vertex ids; faces using one are marked"),
-        "spheres": Param("list", [], doc="[[x, y, z, radius], ...] in mesh units; faces whose "
+        "spheres": Param("list", [], items="float", item_length=4,
+                         doc="[[x, y, z, radius], ...] in mesh units; faces whose "
                          "centroid is inside are marked"),
         "strokes": Param("list", [], doc='[{"points": [[x, y, z], ...], "radius": r}, ...]: '
                          "brush strokes in mesh units"),
         "all": Param("bool", False, doc="mark every face"),
     }
+
+    @classmethod
+    def params_problem(cls, params):
+        if any(sphere[3] < 0 for sphere in params["spheres"]):
+            return "spheres: a radius is negative"
+        for i, stroke in enumerate(params["strokes"]):
+            if not (isinstance(stroke, dict) and set(stroke) == {"points", "radius"}
+                    and isinstance(stroke["points"], list) and stroke["points"]
+                    and all(isinstance(p, list) and len(p) == 3
+                            and all(_is_number(v) for v in p) for p in stroke["points"])
+                    and _is_number(stroke["radius"]) and stroke["radius"] >= 0):
+                return (f'strokes[{i}]: expected {{"points": [[x, y, z], ...], "radius": r}} '
+                        "with numbers and a radius >= 0")
+        return None
 
     def compute(self, ctx, mesh, faces, vertices, spheres, strokes, all):
         if all:

@@ -43,10 +43,10 @@ class Transform(Node):
     inputs = {"mesh": In(types.Mesh)}
     outputs = {"mesh": Out(types.Mesh)}
     params = {
-        "scale": Param("list", [1.0, 1.0, 1.0], items="float", doc="factors along x, y, z"),
-        "axis": Param("list", [0.0, 0.0, 1.0], items="float", doc="rotation axis [x, y, z]"),
+        "scale": Param("list", [1.0, 1.0, 1.0], items="float", length=3, doc="factors along x, y, z"),
+        "axis": Param("list", [0.0, 0.0, 1.0], items="float", length=3, doc="rotation axis [x, y, z]"),
         "angle": Param("float", 0.0, range=(-3600.0, 3600.0), doc="rotation, degrees"),
-        "translate": Param("list", [0.0, 0.0, 0.0], items="float", doc="offset [x, y, z]"),
+        "translate": Param("list", [0.0, 0.0, 0.0], items="float", length=3, doc="offset [x, y, z]"),
     }
 
     def compute(self, ctx, mesh, scale, axis, angle, translate):

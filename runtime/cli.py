@@ -89,7 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
     cache_options(plan)
     plan.add_argument("--json", action="store_true",
                       help='print {"nodes": [{"id", "type", "verdict", "reason", "warnings"}]}')
-    graph_command("validate", "report every problem of a graph file")
+    validate = graph_command("validate", "report every problem of a graph file")
+    validate.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=JSON",
+                          help="check with this parameter overridden, as run would")
     demo = commands.add_parser("demo", help="run the embedded default, graphs/monster.json: "
                                "a procedural monster with wings, legs and arms from three sources")
     demo.add_argument("--out", default="animsynth-demo", metavar="DIR",
@@ -132,6 +134,11 @@ def _print_warning(message, category, filename, lineno, file=None, line=None) ->
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    for stream in (sys.stdout, sys.stderr):
+        # A graph may hold text that is not valid Unicode (a lone surrogate); print it
+        # escaped rather than fail on it.
+        if hasattr(stream, "reconfigure"):
+            stream.reconfigure(errors="backslashreplace")
     args = build_parser().parse_args(argv)
     warnings.showwarning = _print_warning
     if threading.current_thread() is threading.main_thread():
@@ -245,7 +252,7 @@ def command_plan(args) -> int:
 
 
 def command_validate(args) -> int:
-    graph = load_graph(args.graph)
+    graph = load_graph(args.graph, [parse_set(text) for text in args.set])
     print(f"{args.graph}: ok, {len(graph.nodes)} nodes")
     return EXIT_OK
 

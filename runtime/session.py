@@ -19,6 +19,7 @@ graph's last run.
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,13 +37,17 @@ from animsynth.runtime.executor import Execution, NodeState, cache_policy, recip
 from animsynth.runtime.memory import prefer_small_pages
 
 
-def default_cache_dir() -> Path:
-    """``$ANIMSYNTH_CACHE``, else the per-user cache folder of this platform."""
+def default_cache_dir() -> Path | None:
+    """``$ANIMSYNTH_CACHE``, else the per-user cache folder of this platform; None when
+    there is no home folder to put it in."""
     if os.environ.get("ANIMSYNTH_CACHE"):
         return Path(os.environ["ANIMSYNTH_CACHE"])
     import platformdirs
 
-    return Path(platformdirs.user_cache_dir("animsynth"))
+    try:
+        return Path(platformdirs.user_cache_dir("animsynth"))
+    except (RuntimeError, KeyError, OSError):
+        return None  # no home folder: the session caches in memory only, with a warning
 
 
 class RunResult:
@@ -94,10 +99,12 @@ class Session:
         prefer_small_pages()
         self.graph = graph
         self.memory = MemoryCache(memory_bytes)
-        if cache_dir is False:
-            self.disk: DiskCache | None = None
-        else:
-            self.disk = open_disk_cache(cache_dir or default_cache_dir(), disk_bytes)
+        root = None if cache_dir is False else cache_dir or default_cache_dir()
+        if cache_dir is not False and root is None:
+            warnings.warn("no home folder for the per-user cache; caching in memory only "
+                          "(set ANIMSYNTH_CACHE or --cache DIR to keep results)", RuntimeWarning,
+                          stacklevel=2)
+        self.disk: DiskCache | None = None if root is None else open_disk_cache(root, disk_bytes)
         self.callbacks = list(callbacks)
         self.name = content_hash(name or str(Path(graph.base_dir).resolve()))
         self._record: dict[str, Any] = self.disk.read_record(self.name) if self.disk else {}

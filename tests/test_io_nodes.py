@@ -47,9 +47,11 @@ def test_inline_markers_are_checked_against_the_meshes(tmp_path):
     assert "pairs[1]: target vertex 9 is out of range for 4 vertices" in messages["bad"]
     # What needs no mesh to be found wrong is refused when the node is added, before any run.
     for params, message in (({}, "set exactly one of 'path'"),
-                            ({"pairs": [[1.5, 4]]}, "non-negative integers"),
-                            ({"pairs": [[True, 4]]}, "non-negative integers"),
-                            ({"pairs": [[0, 1, 2]]}, "non-negative integers")):
+                            ({"pairs": [[1.5, 4]]}, r"item 0\[0\]: expected an integer"),
+                            ({"pairs": [[True, 4]]}, r"item 0\[0\]: expected an integer"),
+                            ({"pairs": [[0, 1, 2]]}, "expected a list of 2 values"),
+                            ({"pairs": [[0, -1]]}, "non-negative integers"),
+                            ({"pairs": []}, "pairs is empty")):
         with pytest.raises(GraphError, match=message):
             g.add("wrong", "load_markers", **params)
 
