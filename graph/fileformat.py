@@ -60,6 +60,9 @@ def graph_from_text(text: str, path: Path,
     except json.JSONDecodeError as error:
         raise GraphError([Problem(f"line {error.lineno} column {error.colno}",
                                   f"not valid JSON: {error.msg}")], str(path)) from None
+    except RecursionError:
+        raise GraphError([Problem("(file)", "not a graph: JSON nested too deeply")],
+                         str(path)) from None
     problems = schema_problems(data)
     if not problems or _nodes_usable(data):
         graph = graph_from_json(data, path.parent)

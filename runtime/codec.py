@@ -64,9 +64,9 @@ def loads(data: bytes) -> Any:
                       for info in archive.infolist()}
         tree = json.loads(arrays.pop("__tree__").tobytes().decode())
         return _decode(tree, arrays)
-    except (OSError, KeyError, zipfile.BadZipFile, json.JSONDecodeError, UnicodeDecodeError,
-            EOFError, TypeError, AttributeError, ImportError, RecursionError,
-            IndexError) as error:
+    except Exception as error:  # noqa: BLE001 - a damaged archive may raise anything zipfile
+        # or numpy can (NotImplementedError for a bogus zip version, struct.error, ...):
+        # every such failure means the same, bytes this codec did not write.
         raise ValueError(f"not a readable cache value: {error!r}"[:300]) from error
 
 
