@@ -15,9 +15,24 @@ is here.
 
 Faces whose weight is exactly 0 or 1 are not interpolated: their inputs are
 passed on bit for bit.
+
+Layers and time (section 4, Fig. 9: sources applied at different times).
+:func:`apply_layer` lays one layer over a base: output frame t shows the
+layer at time (t - start) speed, held at its last frame (clamp) or wrapped
+round (loop) after it. The output has as many frames as the base has or the
+longest layer needs (:func:`layer_length`), and a looping layer fills that
+length whatever the order of the layers: a layer node only sees the layers
+below it, so a stack that would move on after its last frame keeps its
+recipe (:class:`LayeredGradients`) and a later, longer layer computes the
+frames it lacks (:func:`played`). A layer that starts after frame 0 eases in
+over ``fade`` frames (:func:`fade_in`) instead of popping in. A layer shorter
+than the output, and a base that is held, are reported through ``warn``.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -147,11 +162,26 @@ def compound_gradients(
     return PolarGradients(matrices)
 
 
+MODES = ("blend", "compound")
 WRAPS = ("clamp", "loop")
 
+# Output frames over which a layer that starts after frame 0 eases in. On
+# fig09-timing.json a layer's first pose lies up to 9 typical frame steps from
+# the pose under it; the steepest step of a smoothstep ramp over F frames is
+# 1.5 / (F + 1) of that jump, under twice a typical step for F >= 6. Twelve
+# frames (half a second at 24 fps) leave room for larger jumps.
+FADE = 12
 
-def layer_length(n_layer: int, start: int, speed: float, wrap: str) -> int:
-    """Output frames a layer needs to play once from ``start`` at ``speed``.
+Warn = Callable[[str], None]
+
+
+def layer_length(n_layer: int, start: int, speed: float, wrap: str, fade: int = 0) -> int:
+    """Output frames a layer needs: to ease in and play once from ``start`` at ``speed``.
+
+    This is the layer's share of the output length rule: a stack of layers has
+    as many frames as its base or its longest layer needs (see
+    :func:`apply_layer`); a looping layer needs one cycle and fills whatever
+    length the others give.
 
     Parameters
     ----------
@@ -159,6 +189,7 @@ def layer_length(n_layer: int, start: int, speed: float, wrap: str) -> int:
     start : int, the output frame where the layer's first frame plays
     speed : float, layer frames per output frame
     wrap : "clamp" (hold the last frame) or "loop"
+    fade : int, output frames of the ease-in (:func:`fade_in`)
 
     Returns
     -------
@@ -166,7 +197,38 @@ def layer_length(n_layer: int, start: int, speed: float, wrap: str) -> int:
     """
     # A clamped layer ends on its last frame; a looped one ends where it wraps round.
     duration = (n_layer - 1) / speed + 1 if wrap == "clamp" else n_layer / speed
-    return start + int(np.ceil(duration - 1e-9))
+    eased = fade + 1 if start > 0 else 0
+    return start + max(int(np.ceil(duration - 1e-9)), eased)
+
+
+def fade_in(n_output: int, start: int, fade: int) -> np.ndarray:
+    """How much of a layer each output frame shows while it eases in.
+
+    A layer's first pose is in general far from the pose under it, so that
+    switching it on in one frame makes the mesh jump (10% of the diagonal on
+    Fig. 9's legs). Its blending weights (Eq. 5) are scaled by a smoothstep
+    ramp instead, from 0 at frame ``start - 1`` to 1 at ``start + fade``. A
+    layer that starts at frame 0 begins with the output, with nothing shown
+    before it to jump from, and does not ease in. Nor does a layer ease out:
+    a clamped layer holds its last pose and a looping one repeats until the
+    output ends, so none switches off within the output (the end of a clamped
+    layer stops its motion without moving the mesh).
+
+    Parameters
+    ----------
+    n_output : int, output frames
+    start : int, the layer's first output frame
+    fade : int, output frames of the ramp, >= 0
+
+    Returns
+    -------
+    (n_output,) float64 array in [0, 1]; 0 before ``start``.
+    """
+    time = np.arange(n_output) - start
+    if start == 0 or fade == 0:
+        return (time >= 0).astype(np.float64)
+    x = np.clip((time + 1) / (fade + 1), 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
 
 
 def layer_times(
@@ -176,7 +238,8 @@ def layer_times(
 
     Output frame t shows layer time u = (t - start) speed, between frames
     ``lower`` and ``upper`` at ``fraction``; before ``start`` the layer is
-    inactive.
+    inactive. A clamped layer shows its last frame after it; a looping one
+    wraps u round its frame count, for as many output frames as asked.
 
     Returns
     -------
@@ -234,50 +297,248 @@ def held_frames(gradients: PolarGradients, n_frames: int) -> PolarGradients:
     return gradients.take_frames(np.minimum(np.arange(n_frames), gradients.n_frames - 1))
 
 
+@dataclass(frozen=True, eq=False)
+class LayerRecipe:
+    """One layer as :func:`apply_layer` laid it: enough to play it past its computed frames.
+
+    Attributes
+    ----------
+    base : PolarGradients (k_b, m) or None for the rest pose
+    layer : PolarGradients (k_l, m)
+    weights : (m,) float64 array in [0, 1]
+    mode : one of ``MODES``
+    start, speed, wrap, fade : the layer's timing
+    """
+
+    base: PolarGradients | None
+    layer: PolarGradients
+    weights: np.ndarray
+    mode: str
+    start: int
+    speed: float
+    wrap: str
+    fade: int
+
+
+@dataclass(frozen=True, eq=False)
+class LayeredGradients(PolarGradients):
+    """Gradients of a stack of layers that moves on after its last frame.
+
+    A looping layer fills whatever length the layers laid after it give, but
+    a layer node only sees the layers before it. When something in a stack
+    would still move after the frames computed (a loop, a clamped layer cut
+    short), the stack's result keeps its recipe, and a later layer that needs
+    more frames computes them (:func:`played`) instead of holding the last.
+
+    The recipe refers to the layer's and the base's gradients, which are in
+    memory anyway (they are upstream outputs); a disk cache entry of such a
+    stack stores them again. Stacks of clamped layers need no recipe: their
+    last frame is what they show after it.
+
+    Attributes
+    ----------
+    recipe : LayerRecipe, the top layer; its base may be LayeredGradients in turn
+    """
+
+    recipe: LayerRecipe | None = None
+
+
+def _note(warn: Warn | None, message: str) -> None:
+    if warn is not None:
+        warn(message)
+
+
+def _timing_note(n_layer: int, start: int, speed: float, wrap: str, n_output: int,
+                 who: str) -> str | None:
+    """What a layer shorter than the output does for the rest of it, or None."""
+    timing = f"({wrap}, start {start}, speed {speed:g}, {n_layer} frames)"
+    if start >= n_output:
+        return (f"{who} {timing} starts after the output's last frame {n_output - 1}: "
+                "it is not shown")
+    if wrap == "clamp":
+        last = start + int(np.ceil((n_layer - 1) / speed - 1e-9))
+        if last < n_output - 1:
+            return (f"{who} {timing} plays out by output frame {last} and holds its last "
+                    f"frame for the remaining {n_output - 1 - last} of the {n_output} frames")
+        return None
+    period = n_layer / speed
+    restarts = int(np.ceil((n_output - start) / period - 1e-9)) - 1
+    if restarts > 0:
+        return (f"{who} {timing} takes {period:g} output frames a cycle and starts over "
+                f"{restarts} more time{'s' if restarts > 1 else ''} to fill the {n_output} frames")
+    return None
+
+
+def played(gradients: PolarGradients, first: int, end: int, warn: Warn | None = None,
+           who: str = "the base") -> PolarGradients:
+    """Frames ``first`` to ``end - 1`` of an animation's gradients, played on past its end.
+
+    A stack whose recipe is kept (:class:`LayeredGradients`) computes the
+    frames after its last one, so its looping layers keep looping; any other
+    gradients hold their last frame.
+
+    Parameters
+    ----------
+    gradients : PolarGradients, (k, m)
+    first, end : int, 0 <= first < end
+    warn : callable(str), optional, told what a layer shorter than ``end`` does
+    who : str, how a warning names ``gradients``
+
+    Returns
+    -------
+    PolarGradients, (end - first, m)
+    """
+    k = gradients.n_frames
+    if first == 0 and end == k:
+        return gradients
+    recipe = getattr(gradients, "recipe", None)
+    if end <= k or recipe is None:
+        if end > k:
+            _note(warn, f"{who} has {k} frames, fewer than the output's {end}: its last "
+                        f"frame is held for frames {k}-{end - 1}")
+        return _frames(gradients, np.minimum(np.arange(first, end), k - 1))
+    computed = _laid_frames(recipe, max(first, k), end, warn, "a layer below this one")
+    if first >= k:
+        return computed
+    stored = gradients.take_frames(np.arange(first, k))
+    return PolarGradients(np.concatenate([stored.matrices, computed.matrices]))
+
+
+def _frames(gradients: PolarGradients, indices: np.ndarray) -> PolarGradients:
+    """``take_frames``, keeping the rest pose's broadcast identity a broadcast."""
+    if not gradients.is_uniform():
+        return gradients.take_frames(indices)
+    return PolarGradients(
+        np.broadcast_to(gradients.matrices[:1], (len(indices),) + gradients.matrices.shape[1:]),
+        None if gradients.rotations is None else
+        np.broadcast_to(gradients.rotations[:1], (len(indices),) + gradients.rotations.shape[1:]))
+
+
+def _laid_frames(recipe: LayerRecipe, first: int, end: int, warn: Warn | None,
+                 who: str) -> PolarGradients:
+    """Output frames ``first`` to ``end - 1`` of a layer laid over its base (3.2.2).
+
+    Frames where the layer has fully eased in take the layer with its
+    weights; frames still easing in take it with the weights scaled by
+    :func:`fade_in`; frames before its start keep the base.
+    """
+    layer, weights = recipe.layer, recipe.weights
+    note = _timing_note(layer.n_frames, recipe.start, recipe.speed, recipe.wrap, end, who)
+    if note is not None and end > first:
+        _note(warn, note)
+    base = (PolarGradients.identity(end - first, layer.n_faces) if recipe.base is None
+            else played(recipe.base, first, end, warn,
+                        "the base" if who == "this layer" else "the base of a layer below"))
+    _, lower, upper, fraction = layer_times(end, layer.n_frames, recipe.start, recipe.speed,
+                                            recipe.wrap)
+    lower, upper, fraction = lower[first:], upper[first:], fraction[first:]
+    shown = fade_in(end, recipe.start, recipe.fade)[first:]
+    combine = blend_gradients if recipe.mode == "blend" else compound_gradients
+    full = np.flatnonzero(shown == 1)
+    if len(full) == end - first:  # the common case: no copy of the base's frames
+        return combine(base, retimed(layer, lower, upper, fraction), weights)
+    matrices = _output_matrices(base)
+    if len(full):
+        matrices[full] = combine(_frames(base, full),
+                                 retimed(layer, lower[full], upper[full], fraction[full]),
+                                 weights).matrices
+    # Each frame easing in has its own weights; there are ``fade`` of them per layer.
+    for j in np.flatnonzero((shown > 0) & (shown < 1)):
+        one = slice(j, j + 1)
+        matrices[j] = combine(_frames(base, np.array([j])),
+                              retimed(layer, lower[one], upper[one], fraction[one]),
+                              shown[j] * weights).matrices[0]
+    return PolarGradients(matrices)
+
+
+def _plays_on(recipe: LayerRecipe, n_frames: int) -> bool:
+    """Whether a stack's frames after ``n_frames`` differ from its last computed one."""
+    if recipe.wrap == "loop":
+        return True
+    base = recipe.base
+    if base is not None and (getattr(base, "recipe", None) is not None
+                             or base.n_frames > n_frames):
+        return True
+    settled = recipe.start + max(int(np.ceil((recipe.layer.n_frames - 1) / recipe.speed - 1e-9)),
+                                 recipe.fade if recipe.start > 0 else 0)
+    return settled > n_frames - 1
+
+
 def apply_layer(base: PolarGradients | None, layer: PolarGradients, weights: np.ndarray,
                 mode: str, start: int = 0, speed: float = 1.0, wrap: str = "clamp",
-                n_frames: int = 0) -> PolarGradients:
-    """One layer of a synthesized animation laid over a base (paper 3.2.2 and section 4).
+                n_frames: int = 0, fade: int = FADE,
+                warn: Warn | None = None) -> PolarGradients:
+    """One layer of a synthesized animation laid over a base (paper 3.2.2, section 4, Fig. 9).
+
+    Output frame t shows the layer at time (t - start) speed (:func:`layer_times`),
+    blended or compounded onto the base's frame t with the blending weights,
+    scaled while the layer eases in (:func:`fade_in`).
+
+    Output length: ``n_frames`` when given; otherwise as many frames as the
+    base has or the layer needs (:func:`layer_length`: a clamped layer until
+    it has eased in and played its last frame, a looping one for one cycle),
+    whichever is more. Past its own needs a clamped layer holds its last
+    frame and a looping one starts over, for as long as the output lasts;
+    a base shorter than the output is played on (:func:`played`): its
+    looping layers keep looping, the rest holds. A stack of layers therefore
+    has as many frames as its longest layer needs, and its looping layers
+    fill that length whatever their order.
 
     Parameters
     ----------
     base : PolarGradients, (k_b, m), or None for the rest pose
     layer : PolarGradients, (k_l, m), a source animation mapped to the target
-    weights : (m,) float array in [0, 1], where the layer applies
+    weights : (m,) float array in [0, 1], where the layer applies (Eq. 5)
     mode : "blend" (interpolate base and layer) or "compound" (multiply the
         layer, interpolated with the identity, onto the base)
     start, speed, wrap : timing, see :func:`layer_times`
     n_frames : output frames; 0 for as many as the base and the layer need
+    fade : output frames over which the layer eases in, see :func:`fade_in`
+    warn : callable(str), optional; told when a layer or the base is shorter
+        than the output, and what it does for the rest
 
     Returns
     -------
-    PolarGradients, (n_frames, m); the base (its last frame held) where the
-    layer is inactive.
+    PolarGradients, (n_frames, m), a :class:`LayeredGradients` when frames
+    after the last would move on (a loop); the base where the layer is
+    inactive.
+
+    Raises
+    ------
+    InvalidInput
+        an unknown mode or wrap, a negative fade, weights or a base that do
+        not fit the layer.
     """
+    if mode not in MODES:
+        raise InvalidInput(f"layer mode {mode!r} is not one of {list(MODES)}")
+    if wrap not in WRAPS:
+        raise InvalidInput(f"wrap {wrap!r} is not one of {list(WRAPS)}")
+    if fade < 0:
+        raise InvalidInput(f"fade {fade} must be 0 or more frames")
     if layer.n_faces != len(weights):
         raise InvalidInput(f"the layer has {layer.n_faces} faces but the weights "
                            f"{len(weights)}; are both of the same target?")
     if base is not None and base.n_faces != layer.n_faces:
         raise InvalidInput(f"the base has {base.n_faces} faces, the layer {layer.n_faces}")
     n_frames = n_frames or max(base.n_frames if base is not None else 1,
-                               layer_length(layer.n_frames, start, speed, wrap))
-    active, lower, upper, fraction = layer_times(n_frames, layer.n_frames, start, speed, wrap)
-    if base is None:
-        base = PolarGradients.identity(n_frames, layer.n_faces)
-    base = held_frames(base, n_frames)
-    timed = retimed(layer, lower[active], upper[active], fraction[active])
-    combine = blend_gradients if mode == "blend" else compound_gradients
-    if active.all():
-        return combine(base, timed, weights)
-    shown = np.flatnonzero(active)
-    matrices = _output_matrices(base)
-    matrices[shown] = combine(base.take_frames(shown), timed, weights).matrices
-    return PolarGradients(matrices)
+                               layer_length(layer.n_frames, start, speed, wrap, fade))
+    recipe = LayerRecipe(base, layer, _check_weights(weights, layer.n_faces), mode, int(start),
+                         float(speed), wrap, int(fade))
+    laid = _laid_frames(recipe, 0, n_frames, warn, "this layer")
+    if not _plays_on(recipe, n_frames):
+        return laid
+    return LayeredGradients(laid.matrices, laid.rotations, recipe)
 
 
 class LayerNode(Node):
-    """Shared declaration of the two ways to lay a layer over a base."""
+    """Shared declaration of the two ways to lay a layer over a base.
 
+    Version 2: a looping layer keeps looping for the whole output, also when
+    a later layer makes the output longer; a layer that starts after frame 0
+    eases in over ``fade`` frames; an unknown mode is an error.
+    """
+
+    version = 2
     mode = ""
     inputs = {"base": In(types.Gradients, optional=True,
                          doc="gradients laid so far (the rest pose when absent)"),
@@ -289,16 +550,23 @@ class LayerNode(Node):
         "start": Param("int", 0, range=(0, 100000), doc="output frame where the layer begins"),
         "speed": Param("float", 1.0, range=(1e-3, 1000.0), doc="layer frames per output frame"),
         "wrap": Param("str", "clamp", choices=WRAPS,
-                      doc="after its last frame: hold it (clamp) or start over (loop)"),
-        "frames": Param("int", 0, range=(0, 100000), doc="output frames; 0 for as many as needed"),
+                      doc="after its last frame: hold it (clamp) or start over (loop), to "
+                          "the end of the output"),
+        "frames": Param("int", 0, range=(0, 100000),
+                        doc="output frames; 0 for as many as the base or the layer needs "
+                            "(a looping layer fills the length the others give)"),
+        "fade": Param("int", FADE, range=(0, 100000),
+                      doc="output frames over which the layer eases in after its start, so "
+                          "that it does not pop in (none for a layer starting at frame 0)"),
     }
 
-    def compute(self, ctx, base, layer, weights, start, speed, wrap, frames):
+    def compute(self, ctx, base, layer, weights, start, speed, wrap, frames, fade):
         check_memory(layer.n_frames * layer.n_faces * 9 * 8, f"the {self.mode} of "
                      f"{layer.n_frames} frames x {layer.n_faces} faces")
         if weights is None:
             weights = np.ones(layer.n_faces)
-        return apply_layer(base, layer, weights, self.mode, start, speed, wrap, frames)
+        return apply_layer(base, layer, weights, self.mode, start, speed, wrap, frames, fade,
+                           warn=ctx.warn)
 
 
 @register

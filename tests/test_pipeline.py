@@ -159,7 +159,8 @@ def layered_graph(tmp_path, tube, **timing) -> Graph:
 
 
 def test_layers_follow_their_own_source_at_their_own_time(tmp_path, tube):
-    timing = {"first": {"start": 0, "speed": 1.0}, "second": {"start": 3, "speed": 0.5}}
+    timing = {"first": {"start": 0, "speed": 1.0},
+              "second": {"start": 3, "speed": 0.5, "fade": 0}}
     result = Session(layered_graph(tmp_path, tube, **timing), cache_dir=False).run()
     assert result.ok, result.failures
     k = tube.animation.n_frames  # 4: the second layer needs 3 + (4 - 1) / 0.5 + 1 = 10

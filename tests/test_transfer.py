@@ -12,6 +12,7 @@ from animsynth.nodes.mesh import bounding_box_diagonal
 from animsynth.nodes.transfer import (
     DeformationTransfer,
     default_anchors,
+    frame_solver,
     gradient_operator,
     vertex_components,
 )
@@ -163,3 +164,94 @@ def test_transfer_reproduces_horse_gallop_onto_itself():
     faces = data["faces"].astype(np.int64)
     frames = data["frames"].astype(np.float64)
     assert self_transfer_error(vertices, faces, frames) <= 1e-6
+
+
+def tube_problem():
+    """The bending tube's frames, gradients and a solver; the tube's left half is 'kept'."""
+    tube = bending_tube(n_frames=4, n_along=16, n_around=10)
+    mesh, frames = tube.animation.reference, tube.animation.frames
+    solver = DeformationTransfer(mesh.vertices, mesh.faces)
+    return tube, frames, solver, deformation_gradients(mesh.vertices, mesh.faces, frames)
+
+
+def test_kept_faces_stay_exactly_at_the_base_and_the_rest_is_solved():
+    tube, frames, solver, gradients = tube_problem()
+    base = solver.solve(gradients)
+    changed = gradients.copy()
+    changed[:, tube.right] = changed[:, tube.right] @ np.diag([1.0, 1.4, 1.0])  # a layer
+    kept = ~(tube.right | tube.band)
+    result = solver.solve_region(changed, base, kept)
+    held = np.unique(tube.animation.reference.faces[kept])
+    np.testing.assert_array_equal(result[:, held], base[:, held])
+    # Over the whole mesh, the same change moves the kept half too.
+    everywhere = solver.solve(changed)
+    assert np.abs(everywhere[:, held] - base[:, held]).max() > 1e-3
+    tip = int(np.argmax(tube.animation.reference.vertices[:, 0]))
+    assert np.abs(result[:, tip] - base[:, tip]).max() > 1e-2  # the layer is there
+
+
+def test_a_region_reproduces_frames_whose_gradients_agree_with_the_base():
+    tube, frames, solver, gradients = tube_problem()
+    result = solver.solve_region(gradients, frames, ~tube.right)
+    assert np.abs(result - frames).max() <= 1e-9 * bounding_box_diagonal(frames[0])
+
+
+def test_a_region_is_factored_once_and_reused():
+    tube, frames, solver, gradients = tube_problem()
+    assert solver.factorizations == 1
+    for _ in range(2):
+        solver.solve_region(gradients, frames, tube.left)
+    assert solver.factorizations == 2
+    solver.solve_region(gradients, frames, tube.right)
+    solver.solve_region(gradients, frames, tube.left)
+    assert solver.factorizations == 3
+    # Nothing kept: the full system and its anchors, at the base's positions.
+    result = solver.solve_region(gradients, frames, np.zeros(len(tube.left), bool))
+    assert solver.factorizations == 3
+    assert np.abs(result - frames).max() <= 1e-9 * bounding_box_diagonal(frames[0])
+
+
+def test_a_component_without_kept_faces_keeps_its_anchor_at_the_base():
+    vertices, faces = two_spheres()
+    rng = np.random.default_rng(5)
+    frames = vertices + 0.05 * rng.normal(size=(2,) + vertices.shape)
+    solver = DeformationTransfer(vertices, faces)
+    gradients = deformation_gradients(vertices, faces, frames)
+    kept = np.zeros(len(faces), bool)
+    kept[: len(faces) // 2] = True  # the first sphere only
+    result = solver.solve_region(gradients, frames, kept)
+    assert np.isfinite(result).all()
+    assert np.abs(result - frames).max() <= 1e-9 * bounding_box_diagonal(vertices)
+
+
+def test_a_base_that_does_not_fit_is_rejected():
+    tube, frames, solver, gradients = tube_problem()
+    with pytest.raises(InvalidInput, match="base animation has shape"):
+        solver.solve_region(gradients, frames[:2], tube.left)
+    with pytest.raises(InvalidInput, match="kept faces have shape"):
+        solver.solve_region(gradients, frames, tube.left[:-1])
+
+
+def test_transfer_inputs_that_do_not_fit_together_are_rejected():
+    tube, frames, solver, _ = tube_problem()
+    animation = tube.animation
+    weights = [tube.right.astype(float)]
+    cases = [({"base": animation}, "needs the layers' blending weights"),
+             ({"base": animation, "layer_weights": weights, "source": animation,
+               "root_motion": True}, "give the base its root motion"),
+             ({"root_motion": True}, "connect it to the transfer's 'source' input"),
+             ({"base": animation, "layer_weights": [np.zeros(3)]}, "one value per target face")]
+    for inputs, message in cases:
+        with pytest.raises(InvalidInput, match=message):
+            frame_solver(solver, animation.n_frames, **inputs)
+
+
+def test_layer_weights_without_a_base_keep_the_untouched_faces_at_rest():
+    tube, frames, solver, gradients = tube_problem()
+    solve = frame_solver(solver, len(gradients), layer_weights=[tube.right.astype(float)])
+    solved = solve(gradients, np.arange(len(gradients)))
+    mesh = tube.animation.reference
+    kept = np.unique(mesh.faces[~tube.right])
+    np.testing.assert_array_equal(solved[:, kept], np.broadcast_to(
+        mesh.vertices[kept], solved[:, kept].shape))
+    assert np.abs(solved - mesh.vertices).max() > 1e-3  # the touched faces moved
