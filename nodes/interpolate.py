@@ -361,11 +361,9 @@ def _timing_note(n_layer: int, start: int, speed: float, wrap: str, n_output: in
             return (f"{who} {timing} plays out by output frame {last} and holds its last "
                     f"frame for the remaining {n_output - 1 - last} of the {n_output} frames")
         return None
-    period = n_layer / speed
-    restarts = int(np.ceil((n_output - start) / period - 1e-9)) - 1
-    if restarts > 0:
-        return (f"{who} {timing} takes {period:g} output frames a cycle and starts over "
-                f"{restarts} more time{'s' if restarts > 1 else ''} to fill the {n_output} frames")
+    # A looping layer that starts over to fill the output does what it was asked to:
+    # saying so on every run of a graph with a walk cycle would bury the warnings that
+    # matter (a clamped layer that freezes), so it is not a warning.
     return None
 
 

@@ -84,8 +84,7 @@ def test_fig09_looping_legs_gallop_in_every_frame_to_the_end(fig09):
     legs = np.unique(fig09["animation"].reference.faces[fig09["legs_weights"] == 1])
     steps = frame_steps(fig09["animation"], legs)
     assert steps[24:].min() > 0.002
-    assert any("starts over 2 more times to fill the 96 frames" in w
-               for w in fig09.states["tail"].warnings)
+    assert not any("legs" in w or "loop" in w for w in fig09.states["tail"].warnings)
 
 
 def test_fig09_layers_ease_in_without_popping(fig09):

@@ -119,8 +119,7 @@ def test_layers_shorter_than_the_output_say_what_they_do():
                        warn=warn)
     assert said == []  # one cycle: nothing to say
     apply_layer(loop, rotating(7, 0.1), np.zeros(M), "blend", warn=warn)
-    assert said == ["a layer below this one (loop, start 0, speed 2, 4 frames) takes 2 output "
-                    "frames a cycle and starts over 3 more times to fill the 7 frames"]
+    assert said == []  # a loop that starts over to fill the output does what it was asked
     said.clear()
     apply_layer(rotating(2, 0.1), rotating(4, 0.1), np.ones(M), "blend", warn=warn)
     assert said == ["the base has 2 frames, fewer than the output's 4: its last frame is held "
