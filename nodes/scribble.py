@@ -201,16 +201,16 @@ def selection_warning(parts: np.ndarray, scribbled: np.ndarray, selected: np.nda
     -------
     str: the scribble marks nothing; it selects nothing (naming the stiff part
     that outvoted it: the part it covers most and the share it covers); or it
-    selects every face. None otherwise.
+    selects every stiff part. None otherwise.
     """
-    m = len(parts)
+    stiff = parts >= 0
     if not scribbled.any():
         return "the scribble marks no face, so nothing is selected: check its units and place"
-    if selected.all():
-        return f"the selection is every one of the {m} faces: the layer replaces the base everywhere"
+    if stiff.any() and np.array_equal(selected, stiff):
+        return (f"the selection is every stiff part ({int(stiff.sum())} of {len(parts)} faces): "
+                "the layer replaces the base everywhere")
     if selected.any():
         return None
-    stiff = parts >= 0
     touched = parts[scribbled & stiff]
     flexible = int((scribbled & ~stiff).sum())
     if len(touched) == 0:

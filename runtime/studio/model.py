@@ -142,12 +142,15 @@ def computed_nodes(result: RunResult) -> list[NodeTiming]:
 
 
 def describe_run(result: RunResult, seconds: float) -> str:
-    """Markdown telling what a run recomputed, how long each took, and what failed."""
+    """Markdown telling what a run recomputed, how long each took, what failed, and the
+    nodes' warnings (an empty selection says why)."""
     timings = computed_nodes(result)
     cached = sum(state.status == "cached" for state in result.states.values())
     lines = [f"**{len(timings)} recomputed, {cached} cached, {seconds:.2f} s**", ""]
     lines += [f"- `{t.node_id}` {t.seconds * 1000:.0f} ms" for t in timings]
     lines += [f"- failed: {failure}" for failure in result.failures]
+    lines += [f"- warning: `{node_id}`: {warning}" for node_id, state in result.states.items()
+              for warning in state.warnings]
     return "\n".join(lines)
 
 
