@@ -528,6 +528,10 @@ def apply_layer(base: PolarGradients | None, layer: PolarGradients, weights: np.
     return LayeredGradients(laid.matrices, laid.rotations, recipe)
 
 
+MAX_OUTPUT_FRAMES = 100_000
+"""The most frames a layer may make (over an hour at 24 fps); more is a mistake in its timing."""
+
+
 class LayerNode(Node):
     """Shared declaration of the two ways to lay a layer over a base.
 
@@ -559,8 +563,15 @@ class LayerNode(Node):
     }
 
     def compute(self, ctx, base, layer, weights, start, speed, wrap, frames, fade):
-        check_memory(layer.n_frames * layer.n_faces * 9 * 8, f"the {self.mode} of "
-                     f"{layer.n_frames} frames x {layer.n_faces} faces")
+        n_output = frames or max(0 if base is None else base.n_frames,
+                                 layer_length(layer.n_frames, start, speed, wrap, fade))
+        if n_output > MAX_OUTPUT_FRAMES:
+            raise InvalidInput(f"the layer's start {start}, speed {speed:g} and fade {fade} over "
+                               f"{layer.n_frames} frames ask for {n_output} output frames, more "
+                               f"than the limit of {MAX_OUTPUT_FRAMES}: start it earlier or "
+                               "play it faster")
+        check_memory(n_output * layer.n_faces * 9 * 8, f"the {self.mode} of "
+                     f"{n_output} frames x {layer.n_faces} faces")
         if weights is None:
             weights = np.ones(layer.n_faces)
         return apply_layer(base, layer, weights, self.mode, start, speed, wrap, frames, fade,

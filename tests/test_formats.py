@@ -309,7 +309,7 @@ def ply_ascii_triangle(vertex_count: int = 3, face_count: int = 1, body: str | N
     (ply_ascii_triangle(face_count=0), r"4 values after the last element \(line 13\)"),
     (ply_ascii_triangle(body="0 0 0\n1 0 0\n0 1 0\n3 0 1 3\n"),
      r"element 'face' row 0 \(line 13\): vertex index 3 out of range for 3 vertices"),
-    (ply_ascii_triangle(body="0 0 0\n1 0 x\n0 1 0\n3 0 1 2\n"), r"line 2: value 'x' is not"),
+    (ply_ascii_triangle(body="0 0 0\n1 0 x\n0 1 0\n3 0 1 2\n"), r"line 11: value 'x' is not"),
     (ply_ascii_triangle(body="0 0 0\n1 0 inf\n0 1 0\n3 0 1 2\n"), r"'vertex' row 1 \(line 11\): NaN or Inf"),
     (ply_ascii_triangle(body="0 0 0\n1 0 0\n0 1 0\n2 0 1\n"), r"row 0 .*needs at least 3 corners"),
     (ply_ascii_triangle(body="0 0 0\n1 0 0\n0 1 0\n3 0 1.5 2\n"),

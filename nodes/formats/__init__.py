@@ -8,9 +8,16 @@ a message naming the file and the line (text formats) or header field
 anything is allocated. All writers write to a temporary file in the
 destination's folder and rename it into place, so no partial file is left.
 
-Coordinates are written as float32 by every writer (what PC2, MDD and glTF
-require, and what the published NPZ files use; OBJ is written with 9
-significant digits, which reproduces float32 exactly).
+Coordinates are written as float32 whenever float32 holds the shape (what
+PC2, MDD and glTF require, and what the published NPZ files use), that is
+when rounding moves no vertex by more than 16 float32 epsilons of the mesh's
+bounding-box diagonal. A mesh far from the origin is written as float64 by the
+NPZ, PLY and OBJ writers, around its center plus a float64 node translation by
+the glTF writer, and as float32 with a
+:class:`~animsynth.nodes.formats.common.PrecisionWarning` by the PC2 and MDD
+writers, which have no other type. OBJ prints float32 values with 9
+significant digits (they read back as the same float32 values) and float64
+values with 17 (they read back exactly). The rule is in :mod:`.common`.
 
 Examples
 --------

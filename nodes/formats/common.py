@@ -1,19 +1,40 @@
 """Helpers every reader and writer shares: reading a file's bytes with a clear
 error, locating the first non-finite value, checking sizes claimed by headers
-against what the file holds, and validating what a writer is given."""
+against what the file holds, validating what a writer is given, and choosing
+the precision it stores coordinates at.
+
+Precision rule of every writer: coordinates are stored as float32 when float32
+holds the shape, that is when rounding to float32 moves no coordinate by more
+than ``FLOAT32_TOLERANCE`` (16 float32 epsilons, about 1.9e-6) of the mesh's
+bounding-box diagonal, which is the case for any mesh within some 30 of its
+sizes of the origin. Otherwise (a mesh translated far from the origin) OBJ,
+PLY and NPZ store float64; glTF stores the mesh around its center and the
+center as the node's float64 translation (and warns if the frames' float32
+displacements still lose more, for frames far from the reference); PC2 and
+MDD, which can only hold float32, write it anyway with a
+:class:`PrecisionWarning`.
+"""
 
 from __future__ import annotations
 
 import os
 import stat
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from animsynth.nodes.errors import InvalidInput
-from animsynth.nodes.mesh import Animation, Mesh, check_mesh
+from animsynth.nodes.mesh import Animation, Mesh, bounding_box_diagonal, check_mesh
 
 PathLike = str | os.PathLike
+
+# Float32 is precise enough when its rounding error is within this fraction of the shape's size.
+FLOAT32_TOLERANCE = 16 * float(np.finfo(np.float32).eps)
+
+
+class PrecisionWarning(UserWarning):
+    """A writer stored coordinates at a precision that changes the shape (float32-only formats)."""
 
 
 def read_bytes(path: PathLike) -> bytes:
@@ -124,20 +145,93 @@ def check_animation_to_write(path: PathLike, animation: Animation) -> None:
         raise InvalidInput(f"{path}: not written: fps is {animation.fps}, expected > 0")
 
 
-def frame_rate(times: np.ndarray) -> float:
+def frame_rate(times: np.ndarray, where: str) -> float:
     """Frames per second implied by evenly spaced frame times, 24 when they imply none.
 
     Point caches and glTF store times as float32, which cannot hold 1/24 exactly;
     the rate is taken over the whole span and rounded to 4 decimals so that
-    24, 30 or 23.976 come back as written.
+    24, 30 or 23.976 come back as written. Fewer than two frames, or times that
+    do not increase (some exporters write zeros), imply no rate.
 
     Parameters
     ----------
     times : (k,) float array of seconds
+    where : str, the file and field holding the times, for messages
 
     Returns
     -------
-    float
+    float, finite and > 0
+
+    Raises
+    ------
+    InvalidInput
+        a NaN or Inf time, or times so far apart that the rate rounds to 0.
     """
+    bad = first_nonfinite(times)
+    if bad is not None:
+        raise InvalidInput(f"{where}: frame time {bad[0]} is {times[bad]}, expected seconds")
     span = float(times[-1]) - float(times[0]) if len(times) >= 2 else 0.0
-    return round((len(times) - 1) / span, 4) if span > 0 else 24.0
+    if not span > 0:
+        return 24.0
+    rate = round((len(times) - 1) / span, 4)
+    if not rate > 0:
+        raise InvalidInput(f"{where}: {len(times)} frame times span {span:g} s, which implies "
+                           f"{(len(times) - 1) / span:g} frames per second (corrupt times?)")
+    return rate
+
+
+def float32_error(positions: np.ndarray) -> float:
+    """The largest change rounding to float32 makes to any coordinate.
+
+    Parameters
+    ----------
+    positions : (..., 3) float array
+
+    Returns
+    -------
+    float, 0.0 for float32 values (and for an empty array)
+    """
+    if positions.size == 0:
+        return 0.0
+    with np.errstate(over="ignore"):  # beyond float32's range: an infinite error
+        rounded = positions.astype(np.float32).astype(np.float64)
+    return float(np.abs(rounded - positions).max())
+
+
+def mesh_size(mesh: Mesh) -> float:
+    """The bounding-box diagonal of a mesh, the size precision is measured on."""
+    return bounding_box_diagonal(mesh.vertices)
+
+
+def storage_dtype(size: float, *positions: np.ndarray) -> type:
+    """float32 when it holds the positions within ``FLOAT32_TOLERANCE * size``, else float64.
+
+    Parameters
+    ----------
+    size : float, the shape's size: the bounding-box diagonal of the mesh or reference
+    positions : (..., 3) float arrays, everything that is stored with one dtype
+
+    Returns
+    -------
+    np.float32 or np.float64
+    """
+    worst = max(float32_error(p) for p in positions)
+    return np.float32 if worst <= FLOAT32_TOLERANCE * size else np.float64
+
+
+def warn_float32_only(path: PathLike, error: float, size: float) -> None:
+    """Warn that a float32-only format changed the shape by ``error`` (> tolerance * size).
+
+    Parameters
+    ----------
+    path : the file written
+    error : float, the largest coordinate change float32 made
+    size : float, the shape's size
+    """
+    relative = error / size if size > 0 else float("inf")
+    warnings.warn(
+        f"{path}: this format stores float32 only, which moves vertices by up to {error:.3g} "
+        f"({relative:.2g} of the mesh's size) because the animation lies far from the origin; "
+        "write .npz or an OBJ/PLY frame sequence, which store float64, or move the animation "
+        "nearer the origin",
+        PrecisionWarning, stacklevel=3)

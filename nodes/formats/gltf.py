@@ -3,9 +3,11 @@
 Layout written by :func:`write_glb`: one scene, one node, one mesh with one
 triangle primitive. Its ``POSITION`` is the reference mesh; morph target i
 holds the displacement of frame i from the reference (float32, with the
-min/max that glTF requires for ``POSITION`` accessors). One animation has one
-``weights`` channel whose sampler times are ``i / fps`` and whose weight
-vector at time i is the unit vector e_i, so frame i shows exactly at time i;
+min/max that glTF requires for ``POSITION`` accessors); a mesh far from the
+origin is stored around its center, which is then the node's translation.
+One animation has one ``weights`` channel whose sampler times are ``i / fps``
+and whose weight vector at time i is the unit vector e_i, so frame i shows
+exactly at time i;
 with ``LINEAR`` interpolation (the default) the weights cross-fade, which is
 linear interpolation of the vertex positions between frames, with ``STEP``
 each frame holds until the next. The mesh's default weights show frame 0.
@@ -15,7 +17,8 @@ the file grows quadratically with the frame count (4 MB of weights at 1000
 frames). No axis conversion: coordinates are written as given (glTF is +Y up).
 
 :func:`read_glb` reads such files back (and any .glb whose first mesh's first
-primitive has one morph target per frame): frames = base + target i.
+primitive has one morph target per frame): frames = base + node translation +
+target i.
 """
 
 from __future__ import annotations
@@ -28,10 +31,15 @@ import numpy as np
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats.atomic import atomic_write
 from animsynth.nodes.formats.common import (
+    FLOAT32_TOLERANCE,
     PathLike,
     check_animation_to_write,
+    first_nonfinite,
+    float32_error,
     frame_rate,
+    mesh_size,
     read_bytes,
+    warn_float32_only,
 )
 from animsynth.nodes.mesh import Animation, Mesh, check_mesh
 
@@ -55,6 +63,13 @@ def write_glb(path: PathLike, animation: Animation, interpolation: str = "LINEAR
     animation : Animation with a (n, 3) reference, (m, 3) faces and (k, n, 3) frames
     interpolation : "LINEAR" (positions interpolate between frames) or "STEP"
 
+    Positions and displacements are float32, as glTF requires. A reference
+    that float32 does not hold (see :mod:`.common`: a mesh far from the origin)
+    is stored around its bounding-box center, and the center is the node's
+    ``translation``, a float64 number in the JSON. Frames that float32
+    displacements still cannot hold (frames moving far from the reference)
+    give a :class:`~.common.PrecisionWarning`.
+
     Raises
     ------
     InvalidInput
@@ -65,8 +80,17 @@ def write_glb(path: PathLike, animation: Animation, interpolation: str = "LINEAR
         raise InvalidInput(f"{path}: not written: interpolation '{interpolation}', "
                            f"expected one of {', '.join(INTERPOLATIONS)}")
     check_animation_to_write(path, animation)
-    base = animation.reference.vertices.astype("<f4")
-    displacements = (animation.frames - animation.reference.vertices).astype("<f4")
+    reference = animation.reference.vertices
+    size = mesh_size(animation.reference)
+    # A mesh far from the origin is stored around its center, the offset in float64 JSON.
+    offset = np.zeros(3)
+    if float32_error(reference) > FLOAT32_TOLERANCE * size:
+        offset = (reference.min(axis=0) + reference.max(axis=0)) / 2
+    base = (reference - offset).astype("<f4")
+    displacements = (animation.frames - reference).astype("<f4")
+    error = float(np.abs(base.astype(np.float64) + offset + displacements - animation.frames).max())
+    if error > FLOAT32_TOLERANCE * size:
+        warn_float32_only(path, error, size)
     k = animation.n_frames
     blobs = [
         animation.reference.faces.astype("<u4"),
@@ -76,7 +100,7 @@ def write_glb(path: PathLike, animation: Animation, interpolation: str = "LINEAR
         np.eye(k, dtype="<f4"),
     ]
     document = _document(animation, base, displacements, blobs[3], interpolation,
-                         [b.nbytes for b in blobs])
+                         [b.nbytes for b in blobs], offset)
     json_chunk = _padded(json.dumps(document, separators=(",", ":")).encode(), b" ")
     bin_length = sum(_aligned(b.nbytes) for b in blobs)
     total = 12 + 8 + len(json_chunk) + 8 + bin_length
@@ -97,6 +121,7 @@ def _document(
     times: np.ndarray,
     interpolation: str,
     sizes: list[int],
+    translation: np.ndarray,
 ) -> dict:
     """The glTF JSON for the blobs [indices, base, displacements, times, weights].
 
@@ -108,6 +133,7 @@ def _document(
     times : (k,) float32 sampler times
     interpolation : "LINEAR" or "STEP"
     sizes : byte sizes of the five blobs, in order
+    translation : (3,) float64 offset of the node, written only when not zero
     """
     k, n = displacements.shape[:2]
     offsets = np.concatenate([[0], np.cumsum([_aligned(s) for s in sizes])])[:-1]
@@ -136,7 +162,8 @@ def _document(
         "asset": {"version": "2.0", "generator": "animsynth"},
         "scene": 0,
         "scenes": [{"nodes": [0]}],
-        "nodes": [{"mesh": 0, "name": "animsynth"}],
+        "nodes": [{"mesh": 0, "name": "animsynth",
+                   **({"translation": translation.tolist()} if translation.any() else {})}],
         "meshes": [{"primitives": [primitive], "weights": [1.0] + [0.0] * (k - 1),
                     "extras": {"targetNames": [f"frame_{i:04d}" for i in range(k)]}}],
         "animations": [{
@@ -171,41 +198,118 @@ def read_glb(path: PathLike, fps: float | None = None) -> Animation:
 
     Returns
     -------
-    Animation: reference = the primitive's POSITION and indices, frame i =
-    POSITION + target i's POSITION.
+    Animation: reference = the primitive's POSITION (plus the ``translation`` of
+    the first node showing the mesh, which :func:`write_glb` uses for meshes far
+    from the origin; its rotation, scale and matrix, and parent nodes, are not
+    applied) and indices; frame i = reference + target i's POSITION.
 
     Raises
     ------
     InvalidInput
-        naming the chunk or JSON field: not a glb, truncated chunks, a missing
-        mesh, primitive, targets or accessor, a non-triangle primitive,
-        accessor ranges outside the binary chunk, sparse accessors.
+        naming the chunk or JSON field: not a glb, truncated chunks, a missing or
+        mistyped mesh, primitive, target, node translation, accessor or bufferView
+        field, a non-triangle primitive, accessor ranges outside the binary chunk,
+        sparse accessors, NaN/Inf positions or times, targets that share data.
     """
     data = read_bytes(path)
     document, binary = _chunks(path, data)
-    try:
-        primitive = document["meshes"][0]["primitives"][0]
-        positions_index = primitive["attributes"]["POSITION"]
-        targets = primitive.get("targets") or []
-    except (KeyError, IndexError, TypeError):
-        raise InvalidInput(f"{path}: field 'meshes[0].primitives[0].attributes.POSITION' "
-                           "is missing") from None
-    if primitive.get("mode", _TRIANGLES) != _TRIANGLES:
-        raise InvalidInput(f"{path}: field 'meshes[0].primitives[0].mode' is "
-                           f"{primitive['mode']}, only triangles (4) are supported")
+    json_document = _Json(path, document)
+    primitive = ("meshes", 0, "primitives", 0)
+    json_document.get(*primitive, kind=dict)
+    mode = json_document.get(*primitive, "mode", kind=int, default=_TRIANGLES)
+    if mode != _TRIANGLES:
+        raise InvalidInput(f"{path}: field 'meshes[0].primitives[0].mode' is {mode}, "
+                           "only triangles (4) are supported")
+    targets = json_document.get(*primitive, "targets", kind=list, default=[])
     if not targets:
         raise InvalidInput(f"{path}: field 'meshes[0].primitives[0].targets' is empty: "
                            "no morph targets, so no frames")
-    base = _accessor(path, document, binary, positions_index, "VEC3").astype(np.float64)
-    if "indices" in primitive:
-        faces = _accessor(path, document, binary, primitive["indices"], "SCALAR")
+    base = _accessor(json_document, binary, json_document.get(*primitive, "attributes", "POSITION",
+                                                              kind=int), "VEC3", (_FLOAT,))
+    n = len(base)
+    indices = json_document.get(*primitive, "indices", kind=int, default=None)
+    if indices is None:
+        faces = np.arange(n - n % 3)
     else:
-        faces = np.arange(len(base) - len(base) % 3)
+        faces = _accessor(json_document, binary, indices, "SCALAR", (5121, 5123, _UINT))
+        if len(faces) % 3:
+            raise InvalidInput(f"{path}: field 'accessors[{indices}].count' is {len(faces)}, "
+                               "not a multiple of 3 (triangle corners)")
+    with np.errstate(invalid="ignore"):  # signaling NaNs become NaNs, rejected below
+        reference = base.astype(np.float64) + _translation(json_document)
     faces = faces.astype(np.int64).reshape(-1, 3)
-    check_mesh(base, faces, name=str(path))
-    frames = np.stack([base + _accessor(path, document, binary, target.get("POSITION"), "VEC3")
-                       for target in targets])
-    return Animation(Mesh(base, faces), frames, _rate(path, document, binary) if fps is None else fps)
+    check_mesh(reference, faces, name=str(path))
+    claimed = len(targets) * n * 12
+    if claimed > len(binary):
+        raise InvalidInput(f"{path}: field 'meshes[0].primitives[0].targets': {len(targets)} "
+                           f"targets of {n} vertices need {claimed} bytes, the binary chunk has "
+                           f"{len(binary)} (targets sharing data are not supported)")
+    frames = np.empty((len(targets), n, 3))
+    for i in range(len(targets)):
+        index = json_document.get(*primitive, "targets", i, "POSITION", kind=int)
+        with np.errstate(invalid="ignore"):
+            frames[i] = _accessor(json_document, binary, index, "VEC3", (_FLOAT,), count=n)
+    with np.errstate(invalid="ignore"):
+        frames += reference
+    bad = first_nonfinite(frames)
+    if bad is not None:
+        raise InvalidInput(f"{path}: field 'meshes[0].primitives[0].targets[{bad[0]}]': vertex "
+                           f"{bad[1]} has a NaN or Inf displacement")
+    return Animation(Mesh(reference, faces), frames, _rate(json_document, binary) if fps is None else fps)
+
+
+_MISSING = object()
+_EXPECTED = {dict: "an object", list: "an array", int: "an integer >= 0", str: "a string"}
+
+
+class _Json:
+    """A glTF JSON document whose fields are looked up with type checks and named in errors."""
+
+    def __init__(self, path: PathLike, document: dict) -> None:
+        self.path = path
+        self.document = document
+
+    def get(self, *keys: str | int, kind: type, default: object = _MISSING) -> object:
+        """The field at ``keys`` (``"meshes", 0, "primitives"``), which must be of ``kind``.
+
+        Parameters
+        ----------
+        keys : object keys (str) and array indices (int), from the document's root
+        kind : dict, list, int (meaning an integer >= 0, not a bool) or str
+        default : returned when the last field is absent; without it, absence is an error
+
+        Raises
+        ------
+        InvalidInput
+            naming the field, when it (or a field on the way) is absent or of another type.
+        """
+        value = self.document
+        for depth, key in enumerate(keys):
+            if isinstance(value, dict) and isinstance(key, str) and key in value:
+                value = value[key]
+            elif isinstance(value, list) and isinstance(key, int) and 0 <= key < len(value):
+                value = value[key]
+            elif depth == len(keys) - 1 and default is not _MISSING and isinstance(value, dict):
+                return default
+            else:
+                raise InvalidInput(f"{self.path}: field '{self.name(keys[: depth + 1])}' is missing")
+        if kind is int:
+            ok = isinstance(value, int) and not isinstance(value, bool) and value >= 0
+        else:
+            ok = isinstance(value, kind)
+        if not ok:
+            shown = json.dumps(value)[:40] if not isinstance(value, float) else repr(value)
+            raise InvalidInput(f"{self.path}: field '{self.name(keys)}' is {shown}, "
+                               f"expected {_EXPECTED[kind]}")
+        return value
+
+    @staticmethod
+    def name(keys: tuple) -> str:
+        """``meshes[0].primitives`` for the keys ("meshes", 0, "primitives")."""
+        text = ""
+        for key in keys:
+            text += f"[{key}]" if isinstance(key, int) else (f".{key}" if text else str(key))
+        return text
 
 
 def _chunks(path: PathLike, data: bytes) -> tuple[dict, bytes]:
@@ -231,48 +335,84 @@ def _chunks(path: PathLike, data: bytes) -> tuple[dict, bytes]:
         raise InvalidInput(f"{path}: no JSON chunk")
     try:
         document = json.loads(chunks[_JSON_CHUNK])
-    except (ValueError, UnicodeDecodeError) as error:
-        raise InvalidInput(f"{path}: JSON chunk is not valid JSON ({error})") from None
+    except (ValueError, UnicodeDecodeError, RecursionError) as error:
+        raise InvalidInput(f"{path}: JSON chunk is not valid JSON ({str(error)[:80]})") from None
     if not isinstance(document, dict):
         raise InvalidInput(f"{path}: JSON chunk is not an object")
     return document, chunks.get(_BIN_CHUNK, b"")
 
 
-def _accessor(path: PathLike, document: dict, binary: bytes, index: object, kind: str) -> np.ndarray:
+def _accessor(
+    document: _Json, binary: bytes, index: int, kind: str, component_types: tuple[int, ...],
+    count: int | None = None,
+) -> np.ndarray:
     """The values of one accessor as a (count,) or (count, components) array.
+
+    Parameters
+    ----------
+    document : the glTF JSON
+    binary : the binary chunk
+    index : int, the accessor
+    kind : str, its required type ("SCALAR", "VEC3")
+    component_types : the glTF component types allowed
+    count : int, optional, the number of values required
 
     Raises
     ------
     InvalidInput
-        naming the accessor field that is missing or points outside the binary chunk.
+        naming the accessor field that is missing, mistyped or points outside the binary chunk.
     """
-    where = f"{path}: field 'accessors[{index}]'"
-    try:
-        accessor = document["accessors"][index]
-        view = document["bufferViews"][accessor["bufferView"]]
-        dtype = np.dtype("<" + _COMPONENT_TYPES[accessor["componentType"]])
-        count, components = int(accessor["count"]), _COMPONENTS[accessor["type"]]
-        start = int(view.get("byteOffset", 0)) + int(accessor.get("byteOffset", 0))
-        view_end = int(view.get("byteOffset", 0)) + int(view["byteLength"])
-    except (KeyError, IndexError, TypeError, ValueError):
-        raise InvalidInput(f"{where}: missing or malformed accessor or bufferView") from None
-    if accessor["type"] != kind or "sparse" in accessor:
-        raise InvalidInput(f"{where}: expected a dense {kind} accessor")
-    element = dtype.itemsize * components
-    stride = int(view.get("byteStride", element))
-    end = start + stride * (count - 1) + element if count else start
-    if count < 0 or start < 0 or stride < element or end > min(view_end, len(binary)):
-        raise InvalidInput(f"{where}: bytes {start}..{end} lie outside its bufferView or the "
-                           f"binary chunk ({len(binary)} bytes)")
-    rows = np.ndarray((count, components), dtype=dtype, buffer=binary, offset=start,
+    path = document.path
+    where = f"{path}: field 'accessors[{index}]"
+    accessor = document.get("accessors", index, kind=dict)
+    if document.get("accessors", index, "type", kind=str) != kind or "sparse" in accessor:
+        raise InvalidInput(f"{where}': expected a dense {kind} accessor")
+    component = document.get("accessors", index, "componentType", kind=int)
+    if component not in component_types:
+        raise InvalidInput(f"{where}.componentType' is {component}, expected one of "
+                           f"{', '.join(map(str, component_types))}")
+    found = document.get("accessors", index, "count", kind=int)
+    if count is not None and found != count:
+        raise InvalidInput(f"{where}.count' is {found}, expected {count} (one per vertex)")
+    view_index = document.get("accessors", index, "bufferView", kind=int)
+    view_offset = document.get("bufferViews", view_index, "byteOffset", kind=int, default=0)
+    view_length = document.get("bufferViews", view_index, "byteLength", kind=int)
+    dtype = np.dtype("<" + _COMPONENT_TYPES[component])
+    element = dtype.itemsize * _COMPONENTS[kind]
+    stride = document.get("bufferViews", view_index, "byteStride", kind=int, default=element)
+    start = view_offset + document.get("accessors", index, "byteOffset", kind=int, default=0)
+    end = start + stride * (found - 1) + element if found else start
+    if stride < element or end > min(view_offset + view_length, len(binary)):
+        raise InvalidInput(f"{where}': bytes {start}..{end} (stride {stride}) lie outside its "
+                           f"bufferView or the binary chunk ({len(binary)} bytes)")
+    if found == 0:
+        return np.zeros((0, _COMPONENTS[kind]) if kind != "SCALAR" else 0, dtype=dtype)
+    rows = np.ndarray((found, _COMPONENTS[kind]), dtype=dtype, buffer=binary, offset=start,
                       strides=(stride, dtype.itemsize))
-    return rows.reshape(count) if components == 1 else rows
+    return rows.reshape(found) if kind == "SCALAR" else rows
 
 
-def _rate(path: PathLike, document: dict, binary: bytes) -> float:
+def _translation(document: _Json) -> np.ndarray:
+    """The (3,) ``translation`` of the first node showing mesh 0, zeros when it has none."""
+    nodes = document.document.get("nodes")
+    showing = [i for i, node in enumerate(nodes if isinstance(nodes, list) else [])
+               if isinstance(node, dict) and node.get("mesh") == 0]
+    if not showing or "translation" not in nodes[showing[0]]:
+        return np.zeros(3)
+    value = document.get("nodes", showing[0], "translation", kind=list)
+    if len(value) != 3 or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                  and np.isfinite(v) for v in value):
+        raise InvalidInput(f"{document.path}: field 'nodes[{showing[0]}].translation' is "
+                           f"{str(value)[:60]}, expected 3 finite numbers")
+    return np.array(value, dtype=np.float64)
+
+
+def _rate(document: _Json, binary: bytes) -> float:
     """Frames per second from the first animation's first sampler times, else 24."""
-    try:
-        sampler = document["animations"][0]["samplers"][0]
-    except (KeyError, IndexError, TypeError):
+    samplers = document.document.get("animations")
+    if not (isinstance(samplers, list) and samplers and isinstance(samplers[0], dict)
+            and samplers[0].get("samplers")):
         return 24.0
-    return frame_rate(_accessor(path, document, binary, sampler.get("input"), "SCALAR"))
+    times = document.get("animations", 0, "samplers", 0, "input", kind=int)
+    return frame_rate(_accessor(document, binary, times, "SCALAR", (_FLOAT,)),
+                      f"{document.path}: field 'accessors[{times}]'")

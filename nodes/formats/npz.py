@@ -4,7 +4,9 @@
 Arrays are loaded without pickle. Each array's header is read first and its
 claimed size compared with the archive member's size (and, for compressed
 members, with what deflate can expand to) before the array is allocated.
-Writers store float32 coordinates and int32 faces, as the published files do.
+Writers store int32 faces and float32 coordinates, as the published files do,
+or float64 coordinates where float32 would change the shape (a mesh far from
+the origin; the rule is in :mod:`.common`).
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ from animsynth.nodes.formats.common import (
     check_mesh_to_write,
     check_regular_file,
     first_nonfinite,
+    mesh_size,
+    storage_dtype,
 )
 from animsynth.nodes.mesh import Animation, Mesh, check_mesh
 
@@ -73,7 +77,8 @@ def read_animation_npz(path: PathLike, fps: float | None = None) -> Animation:
     ------
     InvalidInput
         a missing or mistyped array, frames whose vertex count differs from the
-        reference, NaN/Inf values (naming frame and vertex).
+        reference, no frames, NaN/Inf values (naming frame and vertex), an ``fps``
+        that is not a positive number.
     """
     with _open(path) as archive:
         reference = _array(archive, path, "reference", "f", (-1, 3))
@@ -81,12 +86,16 @@ def read_animation_npz(path: PathLike, fps: float | None = None) -> Animation:
         frames = _array(archive, path, "frames", "f", (-1, len(reference), 3))
         stored_fps = _array(archive, path, "fps", "fiu", ()) if "fps" in _names(archive) else None
     check_mesh(reference, faces, name=f"{path}: array 'reference'")
+    if len(frames) == 0:
+        raise InvalidInput(f"{path}: array 'frames' has shape {frames.shape}: no frames")
     bad = first_nonfinite(frames)
     if bad is not None:
         raise InvalidInput(f"{path}: array 'frames': frame {bad[0]}, vertex {bad[1]} "
                            "has a NaN or Inf coordinate")
     if fps is None:
         fps = float(stored_fps) if stored_fps is not None else 24.0
+        if not (np.isfinite(fps) and fps > 0):
+            raise InvalidInput(f"{path}: array 'fps' is {fps}, expected frames per second > 0")
     return Animation(Mesh(reference, faces), frames, fps)
 
 
@@ -126,7 +135,7 @@ def _array(
 
     Returns
     -------
-    the array
+    the array, float64 for float arrays
     """
     where = f"{path}: array '{key}'"
     try:
@@ -145,11 +154,16 @@ def _array(
                 raise InvalidInput(f"{where}: unsupported .npy format version {version}")
             _check_header(where, info, found, dtype, kinds, shape)
             member.seek(0)
-            return np.lib.format.read_array(member, allow_pickle=False)
+            array = np.lib.format.read_array(member, allow_pickle=False)
     except InvalidInput:
         raise
     except ARCHIVE_ERRORS as error:
         raise InvalidInput(f"{where}: cannot be read ({error})") from None
+    if array.dtype.kind != "f":
+        return array
+    # Signaling NaNs and float128 values beyond float64 become NaN/Inf, which callers reject.
+    with np.errstate(invalid="ignore", over="ignore"):
+        return array.astype(np.float64)
 
 
 def _check_header(
@@ -172,7 +186,10 @@ def _check_header(
 
 
 def write_mesh_npz(path: PathLike, mesh: Mesh) -> None:
-    """Write a mesh as .npz with float32 ``vertices`` (n, 3) and int32 ``faces`` (m, 3).
+    """Write a mesh as .npz with ``vertices`` (n, 3) and int32 ``faces`` (m, 3).
+
+    Vertices are float32 when float32 holds the mesh (see :mod:`.common`), else
+    float64; either reads back exactly.
 
     Raises
     ------
@@ -180,14 +197,18 @@ def write_mesh_npz(path: PathLike, mesh: Mesh) -> None:
         an unusable mesh; nothing is written.
     """
     check_mesh_to_write(path, mesh)
+    dtype = storage_dtype(mesh_size(mesh), mesh.vertices)
     with atomic_write(path) as file:
-        write_npz(file, {"vertices": mesh.vertices.astype(np.float32),
+        write_npz(file, {"vertices": mesh.vertices.astype(dtype),
                          "faces": mesh.faces.astype(np.int32)})
 
 
 def write_animation_npz(path: PathLike, animation: Animation) -> None:
-    """Write an animation as .npz: float32 ``reference`` (n, 3) and ``frames`` (k, n, 3),
-    int32 ``faces`` (m, 3), float64 scalar ``fps``. Uncompressed, for speed.
+    """Write an animation as .npz: ``reference`` (n, 3) and ``frames`` (k, n, 3), int32
+    ``faces`` (m, 3), float64 scalar ``fps``. Uncompressed, for speed.
+
+    Positions are float32 when float32 holds both the reference and the frames
+    (see :mod:`.common`), else float64; either reads back exactly.
 
     Raises
     ------
@@ -196,8 +217,9 @@ def write_animation_npz(path: PathLike, animation: Animation) -> None:
     """
     check_animation_to_write(path, animation)
     reference = animation.reference
+    dtype = storage_dtype(mesh_size(reference), reference.vertices, animation.frames)
     with atomic_write(path) as file:
-        write_npz(file, {"reference": reference.vertices.astype(np.float32),
+        write_npz(file, {"reference": reference.vertices.astype(dtype),
                          "faces": reference.faces.astype(np.int32),
-                         "frames": animation.frames.astype(np.float32),
+                         "frames": animation.frames.astype(dtype),
                          "fps": np.float64(animation.fps)})

@@ -14,7 +14,13 @@ from __future__ import annotations
 import numpy as np
 
 from animsynth.nodes.formats.atomic import atomic_write
-from animsynth.nodes.formats.common import PathLike, check_mesh_to_write, read_bytes
+from animsynth.nodes.formats.common import (
+    PathLike,
+    check_mesh_to_write,
+    mesh_size,
+    read_bytes,
+    storage_dtype,
+)
 from animsynth.nodes.formats.polygons import fan_triangulate, ragged_positions
 from animsynth.nodes.formats.text import Tokens, tokenize
 from animsynth.nodes.mesh import Mesh, check_mesh
@@ -143,8 +149,11 @@ def _index_problem(written: int, defined_before: int, n_vertices: int) -> str:
 def write_obj(path: PathLike, mesh: Mesh) -> None:
     """Write a mesh as OBJ: ``v`` lines in vertex order, then 1-based ``f`` lines.
 
-    Coordinates are written with 9 significant digits, which reproduces
-    float32 values exactly.
+    When float32 holds the mesh (see :mod:`.common`), coordinates are rounded
+    to float32 and printed with 9 significant digits: reading the file and
+    rounding to float32 gives those float32 values exactly. Otherwise (a mesh
+    far from the origin) they are printed with 17 significant digits, which
+    read back as exactly the float64 values written.
 
     Parameters
     ----------
@@ -158,9 +167,13 @@ def write_obj(path: PathLike, mesh: Mesh) -> None:
     """
     check_mesh_to_write(path, mesh)
     header = f"# written by animsynth: {mesh.n_vertices} vertices, {mesh.n_faces} faces\n"
+    if storage_dtype(mesh_size(mesh), mesh.vertices) == np.float32:
+        vertices, row = mesh.vertices.astype(np.float32), b"v %.9g %.9g %.9g\n"
+    else:
+        vertices, row = mesh.vertices, b"v %.17g %.17g %.17g\n"
     with atomic_write(path) as file:
         file.write(header.encode())
-        file.write(_format_rows(b"v %.9g %.9g %.9g\n", mesh.vertices))
+        file.write(_format_rows(row, vertices))
         file.write(_format_rows(b"f %d %d %d\n", mesh.faces + 1))
 
 

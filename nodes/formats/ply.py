@@ -15,11 +15,16 @@ first row by pointer doubling: ``log2(rows)`` numpy passes, no Python loop
 over rows. ASCII bodies are handled the same way over tokens instead of bytes.
 
 Header counts are checked against the body's size before anything is
-allocated, and the body must end exactly where the header says.
+allocated, and the body must end exactly where the header says. Element
+counts have at most 18 digits, elements at most ``MAX_LIST_PROPERTIES`` list
+properties (each costs the row search one pass over the body), and an element
+without properties costs nothing whatever its count, so the work and memory of
+a read stay linear in the file's size.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,7 +35,9 @@ from animsynth.nodes.formats.common import (
     PathLike,
     check_claimed_size,
     check_mesh_to_write,
+    mesh_size,
     read_bytes,
+    storage_dtype,
 )
 from animsynth.nodes.formats.polygons import fan_triangulate, ragged_positions
 from animsynth.nodes.formats.text import tokenize
@@ -44,6 +51,9 @@ _TYPES = {
 }  # fmt: skip
 _FORMATS = {"ascii": None, "binary_little_endian": "<", "binary_big_endian": ">"}
 _FACE_LISTS = ("vertex_indices", "vertex_index")
+_COUNT = re.compile(r"[0-9]{1,18}")  # element counts; more digits than int64 holds is corruption
+# Finding variable-length rows costs one pass over the body per list property of the element.
+MAX_LIST_PROPERTIES = 16
 
 
 @dataclass(frozen=True)
@@ -132,13 +142,17 @@ def _parse_header(data: bytes, path: PathLike) -> _Header:
                                    "binary_big_endian 1.0'")
             byte_order, seen_format = _FORMATS[words[1]], True
         elif words[0] == "element":
-            if len(words) != 3 or not words[2].isdigit():
-                raise InvalidInput(f"{where}: expected 'element NAME COUNT'")
+            if len(words) != 3 or not _COUNT.fullmatch(words[2]):
+                raise InvalidInput(f"{where}: expected 'element NAME COUNT' with a COUNT "
+                                   "of at most 18 digits")
             elements.append(_Element(words[1], int(words[2]), number))
         elif words[0] == "property":
             if not elements:
                 raise InvalidInput(f"{where}: property before any element")
             elements[-1].properties.append(_parse_property(words, where, byte_order or "<"))
+            if sum(p.count is not None for p in elements[-1].properties) > MAX_LIST_PROPERTIES:
+                raise InvalidInput(f"{where}: element '{elements[-1].name}' has more than "
+                                   f"{MAX_LIST_PROPERTIES} list properties (corrupt header?)")
         else:
             raise InvalidInput(f"{where}: unknown header keyword '{words[0]}'")
     if not seen_format:
@@ -185,7 +199,9 @@ class _Body:
         raise NotImplementedError
 
     def read(self, offsets: np.ndarray, dtype: np.dtype) -> np.ndarray:
-        """Values of ``dtype`` at unit offsets; offsets at or past the end read as 0."""
+        """Values at unit offsets, as int64 for integer ``dtype`` (-1 where a text value
+        is not an integer int64 holds) and float64 otherwise; offsets at or past the
+        end read as 0."""
         raise NotImplementedError
 
     def where(self, offset: int) -> str:
@@ -212,6 +228,10 @@ class _Body:
         position = 0
         columns = {}
         for element in elements:
+            if not element.properties:
+                # Rows of nothing take no units, whatever the count: nothing to allocate.
+                columns[element.name] = []
+                continue
             least = sum(self.units(p.count if p.count is not None else p.item)
                         for p in element.properties)
             check_claimed_size(self.path, f"'element {element.name} {element.size}' "
@@ -229,34 +249,46 @@ class _Body:
             )
         return columns
 
-    def _walk(self, element: _Element, starts: np.ndarray) -> tuple[list, np.ndarray]:
+    def _walk(
+        self, element: _Element, starts: np.ndarray, keep_columns: bool = True
+    ) -> tuple[list, np.ndarray]:
         """Follow one row's properties from each of many start offsets.
 
         Parameters
         ----------
         element : the element whose row layout to follow
         starts : (r,) int64 unit offsets
+        keep_columns : bool; False skips the per-property offsets (only the ends are
+            wanted), so that runs of scalar properties cost no pass over ``starts``
 
         Returns
         -------
         columns : list of (offsets, counts) per property, as in :meth:`read_elements`
+            (empty without ``keep_columns``)
         ends : (r,) int64 offsets just past each row; ``length + 1`` where a
-            row would run past the body or has a negative list length
+            row would run past the body or has a negative or impossible list length
         """
         overflow = self.length + 1
         position = starts
         columns = []
+        pending = 0  # units of scalar properties not yet added to position
         for prop in element.properties:
             if prop.count is None:
-                columns.append((position, None))
-                position = position + self.units(prop.item)
-            else:
-                counts = self.read(position, prop.count).astype(np.int64)
-                items = position + self.units(prop.count)
+                if keep_columns:
+                    columns.append((np.minimum(position + pending, overflow), None))
+                pending += self.units(prop.item)
+                continue
+            position = np.minimum(position + pending, overflow)
+            pending = 0
+            counts = self.read(position, prop.count)
+            items = position + self.units(prop.count)
+            if keep_columns:
                 columns.append((items, counts))
-                position = np.where(counts < 0, overflow, items + counts * self.units(prop.item))
+            fits = (counts >= 0) & (counts <= self.length)
+            position = np.where(fits, items + np.where(fits, counts, 0) * self.units(prop.item),
+                                overflow)
             position = np.minimum(position, overflow)
-        return columns, position
+        return columns, np.minimum(position + pending, overflow)
 
     def _row_starts(self, element: _Element, start: int) -> tuple[np.ndarray, int]:
         """Unit offsets of every row of an element, and where the element ends.
@@ -300,7 +332,7 @@ class _Body:
         """
         # next_row[u] is where a row starting at offset start + u would end, relative to start.
         domain = np.arange(start, self.length + 2, dtype=np.int64)
-        _, ends = self._walk(element, domain)
+        _, ends = self._walk(element, domain, keep_columns=False)
         jump = ends - start
         jump[-1] = len(domain) - 1  # the overflow offset maps to itself
         orbit = np.zeros(1, dtype=np.int64)
@@ -324,9 +356,11 @@ class _BinaryBody(_Body):
     def read(self, offsets: np.ndarray, dtype: np.dtype) -> np.ndarray:
         offsets = np.minimum(offsets, self.length)
         if dtype.itemsize == 1:
-            return self.buf[offsets].view(dtype)
-        gathered = self.buf[offsets[:, None] + np.arange(dtype.itemsize)]
-        return gathered.view(dtype).reshape(-1)
+            values = self.buf[offsets].view(dtype)
+        else:
+            values = self.buf[offsets[:, None] + np.arange(dtype.itemsize)].view(dtype).reshape(-1)
+        with np.errstate(invalid="ignore"):  # a signaling NaN is reported as NaN, later
+            return values.astype(np.int64 if dtype.kind in "iu" else np.float64)
 
     def where(self, offset: int) -> str:
         return f"body byte {offset}"
@@ -336,29 +370,34 @@ class _AsciiBody(_Body):
     def __init__(self, data: bytes, offset: int, path: PathLike) -> None:
         self.path = path
         self.unit = "values"
-        self.tokens = tokenize(data[offset:], path, comments=False)
+        self.tokens = tokenize(data[offset:], path, comments=False,
+                               first_line=data[:offset].count(b"\n") + 1)
         self.length = len(self.tokens)
-        self.header_lines = data[:offset].count(b"\n")
         values = self.tokens.parse(np.arange(self.length), np.float64, "value")
         self.values = np.append(values, 0.0)
+        # Integer views: -1 (never a valid count or index) where a value is not an integer.
+        integral = (np.abs(self.values) < 2.0**62) & (self.values == np.floor(self.values))
+        self.integers = np.where(integral, self.values, -1).astype(np.int64)
+        self.integral = integral
 
     def units(self, dtype: np.dtype) -> int:
         return 1
 
     def read(self, offsets: np.ndarray, dtype: np.dtype) -> np.ndarray:
-        return self.values[np.minimum(offsets, self.length)]
+        offsets = np.minimum(offsets, self.length)
+        return self.integers[offsets] if dtype.kind in "iu" else self.values[offsets]
 
     def check_integers(self, offsets: np.ndarray) -> None:
-        values = self.read(offsets, np.dtype(np.int64))
-        fractional = np.flatnonzero(values != np.floor(values))
+        fractional = np.flatnonzero(~self.integral[np.minimum(offsets, self.length)])
         if len(fractional):
-            raise InvalidInput(f"{self.path}: {self.where(int(offsets[fractional[0]]))}: "
-                               f"expected an integer, found {values[fractional[0]]}")
+            offset = int(offsets[fractional[0]])
+            raise InvalidInput(f"{self.path}: {self.where(offset)}: expected an integer, "
+                               f"found {self.values[min(offset, self.length)]}")
 
     def where(self, offset: int) -> str:
         if offset >= self.length:
             return "end of file"
-        return f"line {int(self.tokens.lines[offset]) + self.header_lines}"
+        return f"line {int(self.tokens.lines[offset])}"
 
 
 def _body(data: bytes, header: _Header, path: PathLike) -> _Body:
@@ -403,7 +442,7 @@ def _face_triangles(body: _Body, element: _Element, columns: list, n_vertices: i
     polygon, within = ragged_positions(sizes)
     item_offsets = offsets[polygon] + within * body.units(prop.item)
     body.check_integers(item_offsets)
-    corners = body.read(item_offsets, prop.item).astype(np.int64)
+    corners = body.read(item_offsets, prop.item)
     bad = np.flatnonzero((corners < 0) | (corners >= n_vertices))
     if len(bad):
         i = int(bad[0])
@@ -418,8 +457,9 @@ def _face_triangles(body: _Body, element: _Element, columns: list, n_vertices: i
 def write_ply(path: PathLike, mesh: Mesh, face_colors: np.ndarray | None = None) -> None:
     """Write a mesh as binary little-endian PLY, optionally with a color per face.
 
-    Vertices are float32 ``x y z``; faces are ``list uchar int vertex_indices``
-    followed, with colors, by ``uchar red green blue``.
+    Vertices are ``x y z``, float32 when float32 holds the mesh (see
+    :mod:`.common`), else double; either reads back exactly. Faces are ``list
+    uchar int vertex_indices`` followed, with colors, by ``uchar red green blue``.
 
     Parameters
     ----------
@@ -443,16 +483,18 @@ def write_ply(path: PathLike, mesh: Mesh, face_colors: np.ndarray | None = None)
     if colors is not None:
         records["rgb"] = colors
     color_header = "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+    dtype = np.dtype(storage_dtype(mesh_size(mesh), mesh.vertices)).newbyteorder("<")
+    coordinate = "float" if dtype.itemsize == 4 else "double"
     header = (
         "ply\nformat binary_little_endian 1.0\ncomment written by animsynth\n"
         f"element vertex {mesh.n_vertices}\n"
-        "property float x\nproperty float y\nproperty float z\n"
+        f"property {coordinate} x\nproperty {coordinate} y\nproperty {coordinate} z\n"
         f"element face {mesh.n_faces}\nproperty list uchar int vertex_indices\n"
         f"{color_header if colors is not None else ''}end_header\n"
     )
     with atomic_write(path) as file:
         file.write(header.encode("ascii"))
-        file.write(mesh.vertices.astype("<f4").tobytes())
+        file.write(mesh.vertices.astype(dtype).tobytes())
         file.write(records.tobytes())
 
 

@@ -23,11 +23,15 @@ import numpy as np
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats.atomic import atomic_write
 from animsynth.nodes.formats.common import (
+    FLOAT32_TOLERANCE,
     PathLike,
     check_animation_to_write,
     first_nonfinite,
+    float32_error,
     frame_rate,
+    mesh_size,
     read_bytes,
+    warn_float32_only,
 )
 from animsynth.nodes.mesh import Animation, Mesh
 
@@ -107,7 +111,8 @@ def read_mdd(path: PathLike, reference: Mesh, fps: float | None = None) -> Anima
     extra = len(data) - check_times == block * (count + 1)
     frames = _positions(path, data, check_times + block * extra, count, points, ">f4",
                         ("frames", "points"), reference)
-    return Animation(reference, frames, frame_rate(times) if fps is None else fps)
+    rate = frame_rate(times, f"{path}: field 'time'") if fps is None else fps
+    return Animation(reference, frames, rate)
 
 
 def _positions(
@@ -154,12 +159,17 @@ def _positions(
 def write_pc2(path: PathLike, animation: Animation) -> None:
     """Write an animation's frames as a PC2 point cache (startFrame 0, sampleRate 1).
 
+    Positions are float32, the only type PC2 has; when that changes the shape
+    (see :mod:`.common`: frames far from the origin) a
+    :class:`~.common.PrecisionWarning` says by how much.
+
     Raises
     ------
     InvalidInput
         an unusable reference or non-finite frames; nothing is written.
     """
     check_animation_to_write(path, animation)
+    _check_float32(path, animation)
     k, n = animation.frames.shape[:2]
     with atomic_write(path) as file:
         file.write(_PC2_HEADER.pack(_PC2_SIGNATURE, 1, n, 0.0, 1.0, k))
@@ -169,14 +179,27 @@ def write_pc2(path: PathLike, animation: Animation) -> None:
 def write_mdd(path: PathLike, animation: Animation) -> None:
     """Write an animation's frames as an MDD point cache, frame times i / fps seconds.
 
+    Positions are float32, the only type MDD has; when that changes the shape
+    (see :mod:`.common`: frames far from the origin) a
+    :class:`~.common.PrecisionWarning` says by how much.
+
     Raises
     ------
     InvalidInput
         an unusable reference or non-finite frames; nothing is written.
     """
     check_animation_to_write(path, animation)
+    _check_float32(path, animation)
     k, n = animation.frames.shape[:2]
     with atomic_write(path) as file:
         file.write(_MDD_HEADER.pack(k, n))
         file.write((np.arange(k) / animation.fps).astype(">f4").tobytes())
         file.write(animation.frames.astype(">f4").tobytes())
+
+
+def _check_float32(path: PathLike, animation: Animation) -> None:
+    """Warn when float32 frames would not hold the animation's shape."""
+    size = mesh_size(animation.reference)
+    error = float32_error(animation.frames)
+    if error > FLOAT32_TOLERANCE * size:
+        warn_float32_only(path, error, size)

@@ -4,16 +4,21 @@ Text formats (OBJ, OFF, ASCII PLY, marker files) are split into
 whitespace-separated tokens in one pass over the file's bytes: a byte mask of
 whitespace (and of ``#`` comments where the format has them) gives every
 token's start and end offset and its line number, all as arrays. Readers then
-select tokens with index arithmetic and convert them to numbers in one numpy
-call, so no reader loops over lines in Python. Errors name the file and the
-line of the offending token.
+select tokens with index arithmetic and convert them to numbers in a few numpy
+calls, so no reader loops over lines in Python. Numbers are converted in groups
+of similar length (see :meth:`Tokens.parse`), so the memory used stays within a
+few times the file's size whatever its tokens, and a token longer than
+``MAX_NUMBER_LENGTH`` where a number belongs is rejected. Errors name the file
+and the line of the offending token.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats.common import PathLike
@@ -22,7 +27,10 @@ _WHITESPACE = np.zeros(256, dtype=bool)
 _WHITESPACE[list(b" \t\r\n\v\f")] = True
 _NEWLINE = ord("\n")
 _HASH = ord("#")
-_SPACE = ord(" ")
+_BANG = ord("!")
+# No writer prints a number longer than this (float64 needs at most 24 characters).
+MAX_NUMBER_LENGTH = 128
+_WIDTHS = (8, 16, 32, 64, MAX_NUMBER_LENGTH)
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,10 +96,20 @@ class Tokens:
             match &= self.buf[np.minimum(starts + offset, last)] == char
         return match
 
+    @cached_property
+    def _padded(self) -> np.ndarray:
+        """The file's bytes followed by ``MAX_NUMBER_LENGTH`` zeros, so that a window of any
+        width up to that limit can start at every token."""
+        return np.concatenate([self.buf, np.zeros(MAX_NUMBER_LENGTH, dtype=np.uint8)])
+
     def parse(
         self, indices: np.ndarray, dtype: type, what: str, ends: np.ndarray | None = None
     ) -> np.ndarray:
-        """Convert the given tokens to numbers in one call.
+        """Convert the given tokens to numbers, a few numpy calls whatever their lengths.
+
+        Tokens are grouped by length into widths of 8, 16, 32, 64 and 128 bytes and each
+        group is converted as one fixed-width bytes array, so memory and time stay within
+        a few times the tokens' total length (no array is as wide as the longest token).
 
         Parameters
         ----------
@@ -108,25 +126,56 @@ class Tokens:
         Raises
         ------
         InvalidInput
-            naming the line of the first token that is not a number.
+            naming the line of the first token that is not a number, or that is longer
+            than ``MAX_NUMBER_LENGTH`` bytes (no writer prints such numbers: the file is
+            corrupt).
         """
         indices = np.asarray(indices, dtype=np.int64)
+        values = np.zeros(len(indices), dtype=dtype)
         if len(indices) == 0:
-            return np.zeros(0, dtype=dtype)
+            return values
         starts = self.starts[indices]
-        ends = self.ends[indices] if ends is None else ends
-        # Blank out every byte outside the chosen tokens, then let bytes.split cut them in C.
-        inside = np.zeros(len(self.buf) + 1, dtype=np.int8)
-        inside[starts] += 1
-        inside[ends] -= 1
-        keep = np.cumsum(inside[:-1], dtype=np.int8).astype(bool)
-        strings = np.array(np.where(keep, self.buf, _SPACE).tobytes().split())
-        try:
-            return strings.astype(dtype)
-        except (ValueError, OverflowError):
-            bad = _first_unparsable(strings, dtype)
-            token = bytes(strings[bad]).decode("utf-8", errors="replace")[:40]
-            raise self.error(indices[bad], f"{what} '{token}' is not a valid number") from None
+        lengths = (self.ends[indices] if ends is None else ends) - starts
+        too_long = np.flatnonzero(lengths > MAX_NUMBER_LENGTH)
+        if len(too_long):
+            i = too_long[0]
+            raise self.error(indices[i], f"{what} '{self.text(indices[i])}...' is {lengths[i]} "
+                                         f"characters long; numbers have at most "
+                                         f"{MAX_NUMBER_LENGTH} (corrupt file: repair or re-export it)")
+        first_bad = len(indices)
+        for narrowest, width in zip((0, *_WIDTHS[:-1]), _WIDTHS):
+            chosen = np.flatnonzero((lengths > narrowest) & (lengths <= width))
+            if len(chosen) == 0:
+                continue
+            strings = self._fixed_width(starts[chosen], lengths[chosen], width)
+            try:
+                values[chosen] = strings.astype(dtype)
+            except (ValueError, OverflowError):
+                first_bad = min(first_bad, int(chosen[_first_unparsable(strings, dtype)]))
+        if first_bad < len(indices):
+            i = indices[first_bad]
+            token = self.buf[starts[first_bad] : starts[first_bad] + min(lengths[first_bad], 40)]
+            text = token.tobytes().decode("utf-8", errors="replace")
+            raise self.error(i, f"{what} '{text}' is not a valid number")
+        return values
+
+    def _fixed_width(self, starts: np.ndarray, lengths: np.ndarray, width: int) -> np.ndarray:
+        """Tokens as a fixed-width bytes array.
+
+        Parameters
+        ----------
+        starts, lengths : (c,) int arrays, each length in 1..width
+        width : int, at most ``MAX_NUMBER_LENGTH``
+
+        Returns
+        -------
+        (c,) ``S{width}`` array; a NUL byte inside a token becomes ``!``, so that it fails
+        to convert instead of ending the string early.
+        """
+        windows = sliding_window_view(self._padded, width)[starts]
+        inside = np.arange(width) < lengths[:, None]
+        windows = np.where(inside, np.where(windows == 0, _BANG, windows), 0).astype(np.uint8)
+        return windows.view(f"S{width}").reshape(-1)
 
 
 def _first_unparsable(strings: np.ndarray, dtype: type) -> int:
@@ -152,14 +201,15 @@ def _first_unparsable(strings: np.ndarray, dtype: type) -> int:
     return low
 
 
-def tokenize(data: bytes, path: PathLike, comments: bool) -> Tokens:
+def tokenize(data: bytes, path: PathLike, comments: bool, first_line: int = 1) -> Tokens:
     """Split a text file into whitespace-separated tokens.
 
     Parameters
     ----------
-    data : bytes, the file's content
+    data : bytes, the file's content (or the part of it after a header)
     path : the file, for messages
     comments : bool, whether ``#`` starts a comment that runs to the end of its line
+    first_line : int, the line number of the first byte of ``data`` in the file
 
     Returns
     -------
@@ -176,7 +226,7 @@ def tokenize(data: bytes, path: PathLike, comments: bool) -> Tokens:
     edges = np.diff(padded)
     starts = np.flatnonzero(edges == 1)
     ends = np.flatnonzero(edges == -1)
-    lines = np.searchsorted(newlines, starts) + 1
+    lines = np.searchsorted(newlines, starts) + first_line
     return Tokens(path=path, buf=buf, starts=starts, ends=ends, lines=lines)
 
 
