@@ -46,7 +46,9 @@ class NodeFailed(Exception):
 
 
 # Exceptions that mean "the input is bad" (exit code 2) rather than "animsynth has a bug".
-INPUT_ERRORS: list[type[BaseException]] = [InputError, OSError]
+# MemoryError is there because the work that exhausts memory is the work a graph's
+# parameters asked for (frames, sizes): the user can act on it, and a traceback helps no one.
+INPUT_ERRORS: list[type[BaseException]] = [InputError, OSError, MemoryError]
 
 
 def treat_as_input_error(error_type: type[BaseException]) -> None:

@@ -570,7 +570,9 @@ class LayerNode(Node):
                                f"{layer.n_frames} frames ask for {n_output} output frames, more "
                                f"than the limit of {MAX_OUTPUT_FRAMES}: start it earlier or "
                                "play it faster")
-        check_memory(n_output * layer.n_faces * 9 * 8, f"the {self.mode} of "
+        # The output's matrices and quaternions, and as much again for the interpolation's
+        # temporaries.
+        check_memory(2 * n_output * layer.n_faces * (9 + 4) * 8, f"the {self.mode} of "
                      f"{n_output} frames x {layer.n_faces} faces")
         if weights is None:
             weights = np.ones(layer.n_faces)

@@ -306,7 +306,8 @@ class Execution:
         bad_input = isinstance(error, tuple(INPUT_ERRORS))
         failure = NodeFailed(node_id, spec.type, error, bad_input)
         self.states[node_id].error = failure
-        self._finish(node_id, "failed", time.perf_counter() - start, error=str(error))
+        self._finish(node_id, "failed", time.perf_counter() - start,
+                     error=str(error) or type(error).__name__)
         raise failure from error
 
     def _finish(self, node_id: str, status: str, seconds: float, error: str | None = None,

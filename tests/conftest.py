@@ -21,3 +21,10 @@ def data_dir() -> Path:
 def _isolated_cache(tmp_path, monkeypatch):
     # No test may touch the user's real cache folder.
     monkeypatch.setenv("ANIMSYNTH_CACHE", str(tmp_path / "user-cache"))
+
+
+def pytest_terminal_summary(terminalreporter):
+    """The hostile suites' counts, at the end of the output (CI's log shows them)."""
+    hostile = sys.modules.get("hostile")
+    for line in getattr(hostile, "SUMMARY_LINES", []):
+        terminalreporter.write_line(line)

@@ -39,6 +39,10 @@ from animsynth.nodes.formats import read_animation, read_markers, read_mesh, wri
 from animsynth.nodes.formats.sequence import write_sequence
 from animsynth.nodes.mesh import Animation, Mesh
 
+# Summary lines of the hostile suites, printed by conftest at the end of the run (a test
+# cannot print past pytest's output capture).
+SUMMARY_LINES: list[str] = []
+
 # -- samples -----------------------------------------------------------------------------------
 
 CUBE_VERTICES = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],

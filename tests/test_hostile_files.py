@@ -50,9 +50,7 @@ def run_campaign(samples: dict, sequences: list, classes: dict, per_class: int, 
 def report(tally: hostile.Tally, request) -> None:
     """The table (shown with -s) and a one-line summary in the terminal output."""
     print("\n" + tally.table())
-    reporter = request.config.pluginmanager.getplugin("terminalreporter")
-    if reporter is not None:
-        reporter.write_line("\n" + tally.summary())
+    hostile.SUMMARY_LINES.append(tally.summary())
 
 
 def test_hostile_files_are_read_or_rejected_cleanly_and_quickly(tmp_path, request):

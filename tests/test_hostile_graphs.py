@@ -22,6 +22,7 @@ from collections import Counter
 from contextlib import contextmanager
 from pathlib import Path
 
+import hostile
 import numpy as np
 import pytest
 
@@ -165,6 +166,58 @@ def test_every_parameter_of_every_node_type_takes_extreme_values_without_a_trace
                 tally("parameter values", "rejected" if problem else "valid")
 
 
+def small_layer_graph() -> dict:
+    """A tube-sized layer chain: a creature's gradients laid over a monster at rest."""
+    creature = {"triangles": 2000, "frames": 3}
+    return {
+        "monster": {"type": "creature", "params": {"kind": "monster", "motion": "rest", **creature}},
+        "source": {"type": "creature", "params": {"kind": "bird", **creature}},
+        "gradients": {"type": "gradients", "inputs": {"animation": "source"}},
+        "markers": {"type": "creature_markers", "inputs": {"source": "source.landmarks",
+                                                           "target": "monster.landmarks"}},
+        "warp": {"type": "warp", "params": {"refine": False},
+                 "inputs": {"source": "source.mesh", "target": "monster.mesh", "markers": "markers"}},
+        "correspondence": {"type": "correspondence", "inputs": {"source": "warp.source",
+                                                                "target": "warp.target"}},
+        "mapped": {"type": "map_gradients", "inputs": {"gradients": "gradients",
+                                                       "correspondence": "correspondence"}},
+        "layer": {"type": "blend", "inputs": {"layer": "mapped"}},
+        "system": {"type": "transfer_system", "inputs": {"mesh": "monster.mesh"}},
+        "result": {"type": "transfer", "inputs": {"system": "system", "gradients": "layer"}},
+    }
+
+
+RUN_EXTREMES = {
+    ("layer", "start"): [0, 1, 99_999, 100_000], ("layer", "speed"): [1e-3, 0.01, 1000.0],
+    ("layer", "fade"): [0, 100_000], ("layer", "frames"): [1, 100_000],
+    ("layer", "wrap"): ["loop"], ("source", "frames"): [1, 2], ("monster", "size"): [1e-6, 1e6],
+    ("source", "size"): [1e-6, 1e6], ("warp", "weight"): [1e-6, 1e12],
+    ("correspondence", "radius"): [0.0, 1.0], ("correspondence", "max_neighbours"): [1],
+    ("result", "fps"): [1e-3, 1e4], ("result", "frames"): [[0], [2], [0, 0]],
+}
+
+
+def test_extreme_but_valid_timing_and_sizes_run_or_fail_cleanly():
+    """Values a user may set (within the catalog's ranges) that ask for huge work: each
+    run ends with a result or a clean bad-input failure, inside the harness's limit."""
+    from animsynth.graph.fileformat import graph_from_json
+    from animsynth.runtime import Session
+
+    base = small_layer_graph()
+    for (node_id, param), values in RUN_EXTREMES.items():
+        for value in values:
+            nodes = json.loads(json.dumps(base))
+            nodes[node_id].setdefault("params", {})[param] = value
+            graph = graph_from_json({"animsynth": 1, "nodes": nodes}, GRAPHS)
+            with time_limit(CASE_LIMIT_S * 5):
+                result = Session(graph, cache_dir=False).run()
+            internal = [f for f in result.failures if not f.bad_input]
+            assert not internal, (node_id, param, value, internal)
+            if result.ok:
+                assert np.isfinite(result["result"].frames).all()
+            tally("runs with extreme values", "valid" if result.ok else "rejected")
+
+
 def cache_with_an_entry(root: Path) -> tuple[DiskCache, str, dict]:
     cache = DiskCache(root)
     key = "ab" + "0" * 30
@@ -232,12 +285,14 @@ def test_odd_command_lines_exit_2_with_one_message(tmp_path):
 
 
 def test_hostile_counts_summary():
-    """Runs last in this module: prints the counts CI's log and the README quote."""
+    """Runs last in this module: writes the counts to the terminal, for CI's log and the
+    README (each case above asserts no traceback and no hang, so reaching here is 0 of each)."""
     total = sum(sum(c.values()) for c in COUNTS.values())
-    for kind, counter in sorted(COUNTS.items()):
-        print(f"hostile {kind}: {sum(counter.values())} cases, {counter['valid']} valid, "
-              f"{counter['rejected']} rejected, 0 tracebacks, 0 hangs")
-    print(f"hostile engine input: {total} cases, 0 tracebacks, 0 hangs")
+    lines = [f"hostile {kind}: {sum(counter.values())} cases, {counter['valid']} valid, "
+             f"{counter['rejected']} rejected, 0 tracebacks, 0 hangs"
+             for kind, counter in sorted(COUNTS.items())]
+    lines.append(f"hostile engine input: {total} cases, 0 tracebacks, 0 hangs")
+    hostile.SUMMARY_LINES.extend(lines)
     assert math.isfinite(total)
 
 
