@@ -190,6 +190,12 @@ class PolarGradients:
                     np.broadcast_to(stretches, shape + (3, 3)))
         return rotations, stretches
 
+    def is_rest_pose(self) -> bool:
+        """Whether these are the rest pose's identity gradients (:meth:`identity`, or any
+        broadcast view of the identity)."""
+        return self.is_uniform() and bool(np.array_equal(self.matrices[0, 0], np.eye(3))) if \
+            self.n_frames and self.n_faces else False
+
     def is_uniform(self) -> bool:
         """Whether every face in every frame holds one matrix, as a broadcast view does
         (:meth:`identity`); an array that merely holds equal values is not detected."""

@@ -52,6 +52,68 @@ def _interpolated(start_rotations: np.ndarray, start_stretches: np.ndarray,
     return matrices_from_quaternions(rotations) @ stretches
 
 
+def interpolated_from_rest(rotations: np.ndarray, matrices: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Gradients a fraction ``t`` of the way from the rest pose to D = R S (3.2.2).
+
+    The same as SLERP from the identity to R and a lerp from the identity to
+    S, D_t = R_t ((1 - t) I + t S), computed without forming S: since
+    R_t S = R_t R^T D = R_(t-1) D, D_t = (1 - t) R_t + t R_(t-1) D, where R_u
+    turns by u times R's angle about R's axis. One matrix product a face
+    instead of three, which matters at production sizes (19,000 fractional
+    faces x 48 frames at Elephant size).
+
+    Parameters
+    ----------
+    rotations : (k, p, 4) float array, R as unit quaternions w-x-y-z with w >= 0
+    matrices : (k, p, 3, 3) float array, D
+    t : (p,) float array in [0, 1]
+
+    Returns
+    -------
+    (k, p, 3, 3) float64 array
+
+    Examples
+    --------
+    >>> turn = np.array([[[np.cos(0.5), 0, 0, np.sin(0.5)]]])     # 1 radian about z
+    >>> d = 2.0 * matrices_from_quaternions(turn)                  # turned and scaled by 2
+    >>> half = interpolated_from_rest(turn, d, np.array([0.5]))[0, 0]
+    >>> bool(np.allclose(half, 1.5 * matrices_from_quaternions(
+    ...     np.array([np.cos(0.25), 0, 0, np.sin(0.25)]))))
+    True
+    """
+    out = np.empty(matrices.shape)
+    # In blocks of about 12,000 matrices: the dozen temporaries of a block stay in the
+    # processor's cache, 2x faster than one pass over everything.
+    step = max(1, _BLOCK_MATRICES // max(len(rotations), 1))
+    for first in range(0, matrices.shape[1], step):
+        block = slice(first, first + step)
+        out[:, block] = _from_rest(rotations[:, block], matrices[:, block], t[block])
+    return out
+
+
+def _from_rest(rotations: np.ndarray, matrices: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """:func:`interpolated_from_rest` of one block of faces."""
+    w, axis = rotations[..., :1], rotations[..., 1:]
+    half = np.arctan2(np.sqrt(np.einsum("...i,...i->...", axis, axis))[..., None], w)
+    t = np.asarray(t, dtype=np.float64)[:, None]
+    tiny = half < _TINY_HALF_ANGLE
+    sin_half = np.where(tiny, 1.0, np.sin(half))
+
+    def turned(u: np.ndarray) -> np.ndarray:
+        # q^u = (cos(u h), sin(u h) axis / |axis|), with sin(u h) / sin(h) -> u as h -> 0.
+        ratio = np.where(tiny, u, np.sin(u * half) / sin_half)
+        return matrices_from_quaternions(np.concatenate([np.cos(u * half), ratio * axis], -1))
+
+    forward, back = turned(t), turned(t - 1.0)
+    return (1.0 - t)[..., None] * forward + t[..., None] * (back @ matrices)
+
+
+# Below this half angle (radians) a rotation's axis is numerical noise; its powers are
+# taken as linear in the quaternion's vector part.
+_TINY_HALF_ANGLE = 1e-9
+_BLOCK_MATRICES = 12_288
+
+
 def _output_matrices(base: PolarGradients) -> np.ndarray:
     """A writable C-ordered copy of the base's matrices, to be overwritten where a layer applies.
 
@@ -115,7 +177,9 @@ def blend_gradients(
     mixed = np.flatnonzero((weights > 0) & (weights < 1))
     matrices = _output_matrices(base)
     matrices[:, full] = layer.matrices[:, full]
-    if len(mixed):
+    if len(mixed) and base.is_rest_pose():
+        matrices[:, mixed] = interpolated_from_rest(*_layer_polar(layer, mixed), weights[mixed])
+    elif len(mixed):
         matrices[:, mixed] = _interpolated(*base.polar_at(mixed), *layer.polar_at(mixed),
                                            weights[mixed])
     return PolarGradients(matrices)
@@ -155,11 +219,17 @@ def compound_gradients(
     matrices = _output_matrices(base)
     matrices[:, full] = base.matrices[:, full] @ layer.matrices[:, full]
     if len(mixed):
-        rest = PolarGradients.identity(base.n_frames, len(mixed))
-        weighted = _interpolated(rest.rotations, rest.matrices, *layer.polar_at(mixed),
-                                 weights[mixed])
+        weighted = interpolated_from_rest(*_layer_polar(layer, mixed), weights[mixed])
         matrices[:, mixed] = base.matrices[:, mixed] @ weighted
     return PolarGradients(matrices)
+
+
+def _layer_polar(layer: PolarGradients, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The rotations (k, j, 4) and matrices (k, j, 3, 3) of a layer's faces, rotations
+    decomposed where the layer does not carry them."""
+    rotations = layer.rotations[:, faces] if layer.rotations is not None \
+        else layer.polar_at(faces)[0]
+    return rotations, layer.matrices[:, faces]
 
 
 MODES = ("blend", "compound")

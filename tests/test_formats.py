@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 import struct
-import time
+import tracemalloc
 import zipfile
 from pathlib import Path
 
@@ -336,10 +336,12 @@ def test_ply_binary_truncated_body_names_element_and_row(tmp_path):
 def test_ply_absurd_count_rejected_before_allocating(tmp_path):
     data = ply_binary("<", PLY_VERTICES, PLY_POLYGONS).replace(b"vertex 5", b"vertex 1000000000000")
     (tmp_path / "huge.ply").write_bytes(data)
-    start = time.perf_counter()
+    tracemalloc.start()
     assert_error(r"header field 'element vertex 1000000000000' \(header line 4\): needs at least",
                  read_mesh, tmp_path / "huge.ply")
-    assert time.perf_counter() - start < 1.0
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert peak < 10 << 20  # refused from the header, before any array of that count
 
 
 # --- OFF -------------------------------------------------------------------------------------

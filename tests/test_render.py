@@ -106,6 +106,9 @@ def open3d(monkeypatch):
         pytest.skip("open3d is not installed")
     monkeypatch.setenv(RENDERER_ENV, "open3d")
     monkeypatch.setattr(backend, "_open3d_failure", None)
+    # The worker's time limit guards users against a stalled renderer; on a busy test
+    # machine it must not turn a slow picture into a failed test.
+    monkeypatch.setattr(backend, "WORKER_TIMEOUT", 900.0)
 
 
 @pytest.mark.parametrize("renderer", ["software", "open3d"])

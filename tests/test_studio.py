@@ -658,8 +658,9 @@ def to_pixels(camera, point: np.ndarray) -> tuple[float, float]:
             camera.image_height / 2 + focal * local[1] / local[2])
 
 
-def wait_for(condition, seconds: float = 20.0) -> bool:
-    """Poll a condition until it holds or the time is up."""
+def wait_for(condition, seconds: float = 300.0) -> bool:
+    """Poll a condition until it holds; ``seconds`` is a watchdog for a test that would
+    otherwise hang, generous so that a busy machine only makes the test slower."""
     import time
 
     deadline = time.monotonic() + seconds
@@ -681,7 +682,11 @@ def browser_page():
     with playwright_api.sync_playwright() as playwright:
         browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
         try:
-            yield browser.new_page(viewport={"width": 1280, "height": 800})
+            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            # Playwright's 30 s default fails screenshots on a loaded machine; a watchdog
+            # only, the test waits on what the page shows.
+            page.set_default_timeout(300_000)
+            yield page
         finally:
             browser.close()
 
@@ -715,8 +720,7 @@ def test_painting_in_the_browser_recomputes_downstream_and_replays(served_monste
     before = model.graph.nodes["wings_scribble"].to_json()
     frames_before = model.animation().frames.copy()
     canvas = page.locator("canvas[data-engine]")
-    page.wait_for_timeout(1000)  # let the meshes arrive and draw
-    shot_before = canvas.screenshot(path=str(tmp_path / "before.png"))
+    shot_before = settled_shot(canvas, tmp_path / "before.png")  # the meshes arrived and drew
 
     x, y = to_pixels(camera, np.array([-0.1, 1.55, 0.85]))  # the left wing's sphere
     page.mouse.click(x, y)
@@ -730,8 +734,7 @@ def test_painting_in_the_browser_recomputes_downstream_and_replays(served_monste
     np.testing.assert_allclose(app.result_handle.vertices,
                                model.animation().frames[app.frame], atol=1e-5)
 
-    page.wait_for_timeout(1000)
-    shot_after = canvas.screenshot(path=str(tmp_path / "after.png"))
+    shot_after = settled_shot(canvas, tmp_path / "after.png", unlike=shot_before)
     from io import BytesIO
 
     from PIL import Image
@@ -762,14 +765,36 @@ def test_painting_in_the_browser_recomputes_downstream_and_replays(served_monste
     # They go to docs/ when ANIMSYNTH_WRITE_DOCS=1, so that a plain test run leaves the
     # checkout as it was.
     pictures = DOCS if os.environ.get("ANIMSYNTH_WRITE_DOCS") == "1" else tmp_path
-    page.wait_for_timeout(1000)
-    page.screenshot(path=str(pictures / "studio-scribbles.png"))
+    scribbles = settled_shot(page, pictures / "studio-scribbles.png")
     app.overlay.value = "partitions"
-    page.wait_for_timeout(1000)
-    page.screenshot(path=str(pictures / "studio-partitions.png"))
+    settled_shot(page, pictures / "studio-partitions.png", unlike=scribbles)
     for name in ("studio-scribbles.png", "studio-partitions.png"):
         grey = np.asarray(Image.open(pictures / name).convert("L"), dtype=float)
         assert grey.std() > 5, f"{name} is blank"
+
+
+def settled_shot(locator, path: Path | None = None, unlike: bytes | None = None) -> bytes:
+    """A screenshot once the page has drawn: not blank, the same twice running, and
+    (given ``unlike``) different from an earlier one; waits as long as drawing takes."""
+    from io import BytesIO
+
+    from PIL import Image
+
+    def grey(shot: bytes) -> np.ndarray:
+        return np.asarray(Image.open(BytesIO(shot)).convert("L"), dtype=float)
+
+    shots = [locator.screenshot()]
+
+    def settled() -> bool:
+        shots.append(locator.screenshot())
+        last, previous = grey(shots[-1]), grey(shots[-2])
+        changed = unlike is None or np.abs(last - grey(unlike)).max() > 50
+        return last.std() > 5 and np.array_equal(last, previous) and changed
+
+    assert wait_for(settled), "the page never settled on a drawn picture"
+    if path is not None:
+        Path(path).write_bytes(shots[-1])
+    return shots[-1]
 
 
 def frontmost(points: np.ndarray, camera) -> int:
@@ -783,7 +808,7 @@ def frontmost(points: np.ndarray, camera) -> int:
 def test_markers_and_a_pose_edit_by_clicks_in_the_browser(served_monster):
     app, page, camera = served_monster
     model = app.model
-    page.wait_for_timeout(1000)
+    settled_shot(page.locator("canvas[data-engine]"))  # the meshes arrived and drew
 
     # A marker pair: a vertex of the legs' source (drawn at rest in the row below), then
     # one of the target.
