@@ -33,6 +33,8 @@ from dataclasses import dataclass, field
 from typing import Any as AnyValue
 from typing import ClassVar
 
+import numpy as np
+
 from animsynth.graph.footprint import Written
 from animsynth.graph.types import PortType
 
@@ -111,7 +113,7 @@ class Param:
                     problem = _check_kind(self.items, element) if self.items else None
                     if problem:
                         return f"item {i}[{j}]: {problem}"
-        elif self.kind == "list" and self.items:
+        elif self.kind == "list" and self.items and not _all_of_kind(self.items, value):
             for i, item in enumerate(value):
                 problem = _check_kind(self.items, item)
                 if problem:
@@ -165,6 +167,8 @@ def json_value_problem(value: AnyValue) -> str | None:
     >>> json_value_problem({"radius": 2 ** 70})
     "item ['radius']: 1180591620717411303424 does not fit in 64 bits"
     """
+    if isinstance(value, list) and _flat_numbers(value):
+        return _numbers_problem(value)
     stack, seen = [(value, "", 0)], 0
     while stack:
         item, where, depth = stack.pop()
@@ -185,6 +189,29 @@ def json_value_problem(value: AnyValue) -> str | None:
                 return f"{prefix}nested more than {MAX_NESTING} levels deep"
             pairs = enumerate(item) if isinstance(item, list) else item.items()
             stack.extend((v, f"{where}[{k!r}]", depth + 1) for k, v in reversed(list(pairs)))
+    return None
+
+
+def _flat_numbers(values: list) -> bool:
+    """Whether a list holds only ints and floats (not bools), as a face-id list does;
+    such lists (20,000 ids after some painting) are checked in bulk."""
+    return set(map(type, values)) <= {int, float}
+
+
+def _numbers_problem(values: list) -> str | None:
+    """:func:`json_value_problem` of a flat list of numbers, in a few passes at C speed."""
+    if len(values) > MAX_ITEMS:
+        return f"more than {MAX_ITEMS} items"
+    integers = [v for v in values if type(v) is int] if float in set(map(type, values)) else values
+    if integers and not (INT64[0] <= min(integers) and max(integers) <= INT64[1]):
+        index = next(i for i, v in enumerate(values)
+                     if type(v) is int and not INT64[0] <= v <= INT64[1])
+        return f"item [{index}]: {values[index]} does not fit in 64 bits"
+    if len(integers) < len(values):
+        finite = np.isfinite(np.array([v for v in values if type(v) is float]))
+        if not finite.all():
+            index = [i for i, v in enumerate(values) if type(v) is float][int(np.argmin(finite))]
+            return f"item [{index}]: expected a finite number, got {values[index]!r}"
     return None
 
 
@@ -232,6 +259,14 @@ def _check_kind(kind: str, value: AnyValue) -> str | None:
     elif kind == "json":
         return json_value_problem(value)
     return None
+
+
+def _all_of_kind(kind: str, values: list) -> bool:
+    """Whether every element is plainly of ``kind`` (checked in bulk; when not, the caller
+    looks at each to say which one is wrong)."""
+    types = set(map(type, values))
+    return types <= {int} if kind == "int" else types <= {int, float} if kind == "float" \
+        else types <= {str} if kind == "str" and not any(map(_not_unicode, values)) else False
 
 
 def _coerce_item(kind: str | None, value: AnyValue) -> AnyValue:

@@ -299,7 +299,8 @@ def check_mesh(vertices: np.ndarray, faces: np.ndarray, name: str = "mesh") -> N
     Raises
     ------
     InvalidInput
-        wrong shapes, non-finite coordinates, face indices out of range, no faces.
+        wrong shapes, non-finite or overflowing coordinates (beyond
+        :data:`MAX_COORDINATE`), face indices out of range, no faces.
     """
     if vertices.ndim != 2 or vertices.shape[1] != 3:
         raise InvalidInput(f"{name}: vertices have shape {vertices.shape}, expected (n, 3)")
@@ -318,6 +319,17 @@ def check_mesh(vertices: np.ndarray, faces: np.ndarray, name: str = "mesh") -> N
         raise InvalidInput(
             f"{name}: face index {worst} out of range for {len(vertices)} vertices"
         )
+    extent = float(np.abs(vertices).max(initial=0.0))
+    if extent > MAX_COORDINATE:
+        raise InvalidInput(
+            f"{name}: coordinates reach {extent:.3g}; beyond {MAX_COORDINATE:g} the products "
+            "of geometry (areas, normals, least squares) overflow double precision: rescale "
+            "the mesh (e.g. with a transform node)")
+
+
+# Squares of squares of coordinates appear in the solves (normal equations of areas); past
+# 1e75 they overflow float64's 1.8e308. No real mesh comes near it.
+MAX_COORDINATE = 1e75
 
 
 class SPDSolver:

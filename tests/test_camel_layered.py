@@ -59,6 +59,15 @@ def folded(animation, faces: np.ndarray) -> np.ndarray:
     return (np.einsum("kfi,fi->kf", normals, rest) < 0)[:, faces].sum(axis=1)
 
 
+def test_the_default_partition_cuts_the_legs_and_no_part_dominates(runs):
+    layered, _ = runs
+    parts = layered["legs_partition"].parts
+    sizes = np.bincount(parts[parts >= 0])
+    assert sizes.max() <= len(parts) / 3  # a scribble can select the parts it covers
+    legs = layered["legs_scribble"]
+    assert len(np.unique(parts[legs & (parts >= 0)])) >= 8  # several parts, over 4 legs
+
+
 def test_each_scribble_selects_and_nothing_warns(runs):
     layered, _ = runs
     assert layered.ok
