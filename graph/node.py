@@ -265,8 +265,13 @@ def _all_of_kind(kind: str, values: list) -> bool:
     """Whether every element is plainly of ``kind`` (checked in bulk; when not, the caller
     looks at each to say which one is wrong)."""
     types = set(map(type, values))
-    return types <= {int} if kind == "int" else types <= {int, float} if kind == "float" \
-        else types <= {str} if kind == "str" and not any(map(_not_unicode, values)) else False
+    if kind == "int":
+        return types <= {int}
+    if kind == "float":
+        return types <= {int, float}
+    if kind == "str":
+        return types <= {str} and not any(map(_not_unicode, values))
+    return False
 
 
 def _coerce_item(kind: str | None, value: AnyValue) -> AnyValue:
