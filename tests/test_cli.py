@@ -107,7 +107,7 @@ def test_invalid_graph_exits_2_with_every_problem_and_runs_nothing(graph_file, t
 def test_bad_set_and_unknown_node_exit_2(graph_file, tmp_path):
     for arg, message in (("y", "expected NODE.PARAM=VALUE"),
                          ("yy.factor=2", "--set yy.factor: no node 'yy' (did you mean 'y'?)"),
-                         ("y.factor=-1000", "nodes.y.params.factor: -1000 is below the minimum")):
+                         ("y.factor=-1000", "--set y.factor: -1000 is below the minimum")):
         result = animsynth("run", "g.json", "--no-cache", "--set", arg, cwd=tmp_path)
         assert result.returncode == 2 and message in result.stderr, result.stderr
         assert "Traceback" not in result.stderr

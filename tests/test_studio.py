@@ -797,6 +797,20 @@ def settled_shot(locator, path: Path | None = None, unlike: bytes | None = None)
     return shots[-1]
 
 
+def visible_point_of(mesh, faces: np.ndarray, camera) -> np.ndarray:
+    """A centroid of one of ``faces`` that the camera's ray through it hits first (so a
+    click there picks that face, not a neighbour in front of it), nearest first."""
+    from animsynth.runtime.studio.picking import pick_face
+
+    centroids = face_centroids(mesh.vertices, mesh.faces[faces])
+    eye = np.asarray(camera.position)
+    for index in np.argsort(np.linalg.norm(centroids - eye, axis=1)):
+        hit = pick_face(mesh.vertices, mesh.faces, eye, centroids[index] - eye)
+        if hit is not None and hit.face == faces[index]:
+            return centroids[index]
+    raise AssertionError("no face of the part is visible from the camera")
+
+
 def frontmost(points: np.ndarray, camera) -> int:
     """The index of the point nearest the camera along its view axis: visible on its mesh."""
     from viser.transforms import SO3
@@ -833,8 +847,7 @@ def test_markers_and_a_pose_edit_by_clicks_in_the_browser(served_monster):
     leg = brush_faces(mesh.vertices, mesh.faces, [0.42, 0.4, 0.2], 0.3)
     part = np.bincount(parts[leg][parts[leg] >= 0]).argmax()
     faces = np.flatnonzero(parts == part)
-    centroids = face_centroids(mesh.vertices, mesh.faces[faces])
-    page.mouse.click(*to_pixels(camera, centroids[frontmost(centroids, camera)]))
+    page.mouse.click(*to_pixels(camera, visible_point_of(mesh, faces, camera)))
     assert wait_for(lambda: "pose:" in app.status.content), app.status.content
     app.angle.value = 40.0
     assert wait_for(lambda: "40 degrees" in app.status.content), app.status.content
