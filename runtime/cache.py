@@ -37,8 +37,8 @@ from animsynth.runtime import codec
 
 @dataclass
 class Entry:
-    """What a node's run left: output hashes, values (when at hand), files written and
-    the warnings the node reported.
+    """What a node's run left: output hashes, values (when at hand), files written, the
+    warnings the node reported, and which outputs the disk cache stored.
 
     ``files`` maps each written path to ``[size, mtime_ns]`` so that a hit can
     check the file is still the one this entry wrote.
@@ -48,6 +48,7 @@ class Entry:
     values: dict[str, Any] = field(default_factory=dict)
     files: dict[str, list[int]] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    stored: frozenset[str] = frozenset()  # the outputs the disk cache holds
 
     def files_intact(self) -> bool:
         for path, (size, mtime) in self.files.items():
@@ -180,7 +181,9 @@ class MemoryCache:
     def _evict(self, key: str) -> None:
         held = self._entries.pop(key)
         self.nbytes -= held.size
-        self._hashes[key] = Entry(held.entry.hashes, {}, held.entry.files, held.entry.warnings)
+        held_entry = held.entry
+        self._hashes[key] = Entry(held_entry.hashes, {}, held_entry.files, held_entry.warnings,
+                                  held_entry.stored)
         if len(self._hashes) > self.max_hashes:
             self._hashes.popitem(last=False)
 
@@ -262,7 +265,8 @@ class DiskCache:
         return values
 
     def put(self, key: str, entry: Entry, values: dict[str, Any]) -> None:
-        """Store an entry with the given (serializable) values."""
+        """Store an entry with the given (serializable) values; ``entry.stored`` then
+        names them."""
         meta_path, data_path = self._paths(key)
         meta_path.parent.mkdir(parents=True, exist_ok=True)
         remove_leftovers(meta_path.parent)  # of writers killed mid-entry
@@ -270,6 +274,7 @@ class DiskCache:
         _atomic_write(meta_path, json.dumps({"hashes": entry.hashes, "files": entry.files,
                                              "warnings": entry.warnings,
                                              "stored": sorted(values)}).encode())
+        entry.stored = frozenset(values)
 
     def discard(self, key: str) -> None:
         for path in self._paths(key):
@@ -365,7 +370,7 @@ def _entry_from_meta(meta: Any) -> Entry:
     if not isinstance(meta, dict):
         raise ValueError("entry metadata is not an object")
     hashes, files = meta.get("hashes"), meta.get("files", {})
-    notes = meta.get("warnings", [])
+    notes, stored = meta.get("warnings", []), meta.get("stored", [])
     if not (isinstance(hashes, dict) and hashes
             and all(isinstance(k, str) and isinstance(v, str) for k, v in hashes.items())):
         raise ValueError("entry hashes malformed")
@@ -375,7 +380,9 @@ def _entry_from_meta(meta: Any) -> Entry:
         raise ValueError("entry files malformed")
     if not (isinstance(notes, list) and all(isinstance(w, str) for w in notes)):
         raise ValueError("entry warnings malformed")
-    return Entry(dict(hashes), {}, dict(files), list(notes))
+    if not (isinstance(stored, list) and all(port in hashes for port in stored)):
+        raise ValueError("entry's stored outputs malformed")
+    return Entry(dict(hashes), {}, dict(files), list(notes), frozenset(stored))
 
 
 def _is_recipe_record(recipe: Any) -> bool:

@@ -96,6 +96,10 @@ def _encode(value: Any, arrays: dict[str, np.ndarray]) -> Any:
         return value
     if isinstance(value, float):
         return {"float": repr(value)}  # repr keeps nan/inf and every bit
+    if isinstance(value, bytes):
+        name = f"a{len(arrays)}"
+        arrays[name] = np.frombuffer(value, dtype=np.uint8)
+        return {"bytes": name}
     if isinstance(value, np.ndarray):
         if value.dtype.hasobject:
             raise NotSerializable("arrays of Python objects")
@@ -140,6 +144,8 @@ def _decode(tree: Any, arrays: dict[str, np.ndarray]) -> Any:
         return float(body)
     if kind == "array":
         return arrays[body]
+    if kind == "bytes":
+        return arrays[body].tobytes()
     if kind == "scalar":
         return _decode(body, arrays)[()]
     if kind == "list":

@@ -1,7 +1,9 @@
 """Running a graph: recipe keys, cache lookups, node computes, early cutoff.
 
 Each node gets a *recipe key* from its type, version, parameters and the
-content hashes of its inputs and files (:func:`recipe_of`). A key found in
+content hashes of its inputs and files (:mod:`animsynth.runtime.recipe`), and
+whether it is cached is the resolver's decision (:mod:`animsynth.runtime.resolver`),
+the same one ``plan`` reports. A key found in
 a cache is a hit: the entry's output hashes are enough to key the nodes
 downstream, so a hit loads no values. A miss computes the node, loading the
 input values it needs (from memory, then disk; an input whose values are not
@@ -25,67 +27,14 @@ from typing import Any
 from animsynth.graph import registry
 from animsynth.graph.errors import INPUT_ERRORS, NodeFailed
 from animsynth.graph.footprint import written_files
-from animsynth.graph.hashing import content_hash, file_hash, recipe_key
+from animsynth.graph.hashing import content_hash
 from animsynth.graph.model import Graph, NodeSpec
 from animsynth.graph.node import Context, Node
 from animsynth.runtime import codec, scheduler
 from animsynth.runtime.cache import DiskCache, Entry, MemoryCache
 from animsynth.runtime.events import Callback, NodeFinished, NodeProgress, NodeStarted
-
-
-@dataclass(frozen=True)
-class Recipe:
-    """What determines a node's outputs, and its key."""
-
-    key: str
-    params: dict[str, Any]
-    inputs: dict[str, Any]
-    files: dict[str, str]
-
-    def record(self) -> dict[str, Any]:
-        return {"key": self.key, "params": self.params, "inputs": self.inputs,
-                "files": self.files}
-
-
-def key_params(spec: NodeSpec, node_type: type[Node], graph: Graph) -> dict[str, Any]:
-    """Every parameter in canonical form, defaults included; output paths made absolute."""
-    params = {}
-    for name, param in node_type.params.items():
-        value = param.coerce(spec.params.get(name, param.default))
-        if param.kind == "output_path" and value is not None:
-            value = str(graph.resolve_path(value).resolve())
-        params[name] = value
-    return params
-
-
-def compute_params(spec: NodeSpec, node_type: type[Node], graph: Graph) -> dict[str, Any]:
-    """The parameters as ``compute`` receives them: paths absolute."""
-    params = key_params(spec, node_type, graph)
-    for name, param in node_type.params.items():
-        if param.kind == "path" and params[name] is not None:
-            params[name] = str(graph.resolve_path(params[name]))
-    return params
-
-
-def recipe_of(spec: NodeSpec, node_type: type[Node], graph: Graph,
-              input_hashes: dict[str, Any]) -> Recipe:
-    """The recipe of a node whose inputs have the given content hashes.
-
-    Raises
-    ------
-    FileNotFoundError
-        a path parameter names nothing.
-    """
-    params = key_params(spec, node_type, graph)
-    files = {name: file_hash(graph.resolve_path(params[name]))
-             for name, p in node_type.params.items()
-             if p.kind == "path" and params[name] is not None}
-    key = recipe_key(node_type.type_id, node_type.version, params, input_hashes, files)
-    return Recipe(key, params, input_hashes, files)
-
-
-def cache_policy(spec: NodeSpec, node_type: type[Node]) -> str:
-    return spec.cache or node_type.cache
+from animsynth.runtime.recipe import Recipe, cache_policy, compute_params
+from animsynth.runtime.resolver import CACHED, Resolver, not_kept_reason
 
 
 @dataclass
@@ -100,14 +49,17 @@ class NodeState:
     reason: str = ""
     warnings: list[str] = field(default_factory=list)
     files: dict[str, list[int]] = field(default_factory=dict)
+    stored: frozenset[str] = frozenset()
 
 
 class Execution:
-    """One run of a graph against a memory cache, an optional disk cache and callbacks."""
+    """One run of a graph against a memory cache, an optional disk cache and callbacks;
+    what to compute is the :class:`~animsynth.runtime.resolver.Resolver`'s decision."""
 
     def __init__(self, graph: Graph, memory: MemoryCache, disk: DiskCache | None,
-                 callbacks: list[Callback]) -> None:
+                 callbacks: list[Callback], record: dict[str, Any] | None = None) -> None:
         self.graph = graph
+        self.resolver = Resolver(graph, memory, disk, record or {})
         self.dag = graph.dag
         self.memory = memory
         self.disk = disk
@@ -154,25 +106,20 @@ class Execution:
                 self.values.pop(upstream, None)
 
     def _visit(self, node_id: str) -> None:
-        spec = self.graph.nodes[node_id]
-        node_type = registry.get(spec.type)
         start = time.perf_counter()
         state = self.states[node_id]
         try:
-            state.recipe = recipe_of(spec, node_type, self.graph, self._input_hashes(spec))
+            verdict = self.resolver.resolve(node_id, self._input_hashes(self.graph.nodes[node_id]))
         except OSError as error:
             self._fail(node_id, error, start)
-        if cache_policy(spec, node_type) != "always":
-            entry = self.memory.peek(state.recipe.key)  # its hashes; values are read later
-            if entry is None and self.disk is not None:
-                entry = self.disk.get(state.recipe.key)
-            if entry is not None and set(entry.hashes) != set(node_type.outputs):
-                entry = None  # an entry from another version of the node, or damaged
-            if entry is not None and entry.files_intact():
-                state.hashes, state.warnings, state.files = entry.hashes, entry.warnings, entry.files
-                self._finish(node_id, "cached", time.perf_counter() - start)
-                return
-        self._compute(node_id)
+        state.recipe = verdict.recipe
+        if verdict.status == CACHED:
+            entry = verdict.entry
+            state.hashes, state.warnings, state.files = entry.hashes, entry.warnings, entry.files
+            state.stored = entry.stored
+            self._finish(node_id, "cached", time.perf_counter() - start)
+            return
+        self._compute(node_id, reason=verdict.reason)
 
     def _input_hashes(self, spec: NodeSpec) -> dict[str, Any]:
         node_type = registry.get(spec.type)
@@ -188,34 +135,36 @@ class Execution:
         return hashes
 
     # -- values -----------------------------------------------------------------------
-    def value(self, node_id: str, port: str | None = None) -> Any:
-        """An output value of a node that has run, loading or recomputing it if needed."""
+    def value(self, node_id: str, port: str | None = None, reader: str = "") -> Any:
+        """An output value of a node that has run, loading or recomputing it if needed
+        (``reader``, the node that asks, is named in the reason of a recomputation)."""
         spec = self.graph.nodes[node_id]
         port = port or registry.get(spec.type).default_output()
-        key = self.states[node_id].recipe.key
+        state = self.states[node_id]
+        key = state.recipe.key
         entry = self.memory.get(key)  # a read: keeps the entry ahead in the eviction order
         if node_id in self.values:
             return self.values[node_id][port]
         if entry is not None and port in entry.values:
             self.values[node_id] = entry.values
             return entry.values[port]
-        if self.disk is not None:
+        held = Entry(state.hashes, {}, state.files, state.warnings, state.stored)
+        if self.disk is not None and self.resolver.kept(node_id, held, port):
             start = time.perf_counter()
-            state = self.states[node_id]
             stored = self.disk.load_values(key, state.hashes)
             if stored is not None and port in stored:
-                self.memory.put(key, Entry(state.hashes, stored, state.files, state.warnings),
-                                seconds=time.perf_counter() - start)
+                self.memory.put(key, Entry(state.hashes, stored, state.files, state.warnings,
+                                           state.stored), seconds=time.perf_counter() - start)
                 self.values[node_id] = stored
                 return stored[port]
-        self._compute(node_id, reason="its cached outputs are not kept (memory-only, or evicted)")
+        self._compute(node_id, reason=not_kept_reason(reader))
         return self.values[node_id][port]
 
     def _input_values(self, spec: NodeSpec) -> dict[str, Any]:
         node_type = registry.get(spec.type)
         values: dict[str, Any] = {p: ([] if d.many else None) for p, d in node_type.inputs.items()}
         for port, ref in spec.input_refs():
-            value = self.value(ref.node, ref.port)
+            value = self.value(ref.node, ref.port, reader=spec.id)
             if node_type.inputs[port].many:
                 values[port].append(value)
             else:
@@ -245,6 +194,7 @@ class Execution:
         if self.disk is not None and cache_policy(spec, node_type) == "default":
             self._store(node_type, state.recipe.key, entry)
         state.hashes, state.warnings, state.files = hashes, context.warnings, entry.files
+        state.stored = entry.stored
         self.values[node_id] = outputs
         self._finish(node_id, "computed", time.perf_counter() - start, reason=reason)
 

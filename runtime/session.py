@@ -28,13 +28,14 @@ from typing import Any
 from animsynth.graph import registry
 from animsynth.graph.errors import GraphError, NodeFailed
 from animsynth.graph.hashing import content_hash
-from animsynth.graph.model import Graph, OutputRef
+from animsynth.graph.model import Graph, NodeSpec, OutputRef
 from animsynth.graph.validate import graph_problems
 from animsynth.runtime import scheduler
 from animsynth.runtime.cache import DiskCache, MemoryCache, open_disk_cache
 from animsynth.runtime.events import Callback, RunRecorder
-from animsynth.runtime.executor import Execution, NodeState, cache_policy, recipe_of
+from animsynth.runtime.executor import Execution, NodeState
 from animsynth.runtime.memory import prefer_small_pages
+from animsynth.runtime.resolver import CACHED, DEPENDS, RECOMPUTE, Resolver, not_kept_reason
 
 
 def default_cache_dir() -> Path | None:
@@ -127,7 +128,7 @@ class Session:
             raise GraphError(problems)
         recorder = RunRecorder()
         execution = Execution(self.graph, self.memory, self.disk,
-                              [recorder, *self.callbacks, *callbacks])
+                              [recorder, *self.callbacks, *callbacks], self._record)
         execution.run(targets)
         self._record.update(execution.records())
         if self.disk is not None:
@@ -157,7 +158,8 @@ class PlanItem:
 
 def plan(graph: Graph, memory: MemoryCache, disk: DiskCache | None,
          record: dict[str, Any], targets: list[str] | None = None) -> list[PlanItem]:
-    """The plan of a run of ``graph`` against these caches (see :class:`PlanItem`).
+    """The plan of a run of ``graph`` against these caches (see :class:`PlanItem`): the
+    resolver's verdicts, the same a run acts on, without computing anything.
 
     Raises
     ------
@@ -167,99 +169,61 @@ def plan(graph: Graph, memory: MemoryCache, disk: DiskCache | None,
     problems = graph_problems(graph)
     if problems:
         raise GraphError(problems)
+    resolver = Resolver(graph, memory, disk, record)
     dag = graph.dag
     hashes: dict[str, dict[str, str]] = {}
-    cached_entries: dict[str, Any] = {}
+    entries: dict[str, Any] = {}
     items = []
     for node_id in scheduler.execution_order(dag, scheduler.needed_nodes(dag, targets)):
         spec = graph.nodes[node_id]
-        node_type = registry.get(spec.type)
         unknown = [ref for _, ref in spec.input_refs() if ref.node not in hashes]
         if unknown:
-            items.append(PlanItem(node_id, spec.type, "depends",
+            items.append(PlanItem(node_id, spec.type, DEPENDS,
                                   f"input from '{unknown[0].node}', which recomputes"))
             continue
-        input_hashes: dict[str, Any] = {}
-        for port, ref in spec.input_refs():
-            out = ref.port or registry.get(graph.nodes[ref.node].type).default_output()
-            if node_type.inputs[port].many:
-                input_hashes.setdefault(port, []).append(hashes[ref.node][out])
-            else:
-                input_hashes[port] = hashes[ref.node][out]
         try:
-            recipe = recipe_of(spec, node_type, graph, input_hashes)
+            verdict = resolver.resolve(node_id, _input_hashes(graph, spec, hashes))
         except OSError as error:
-            items.append(PlanItem(node_id, spec.type, "recompute", f"would fail: {error}"))
+            items.append(PlanItem(node_id, spec.type, RECOMPUTE, f"would fail: {error}"))
             continue
-        entry = None
-        if cache_policy(spec, node_type) != "always":
-            entry = memory.peek(recipe.key) or (disk.get(recipe.key) if disk else None)
-        if entry is not None and entry.files_intact():
-            hashes[node_id] = entry.hashes
-            cached_entries[node_id] = entry
-            items.append(PlanItem(node_id, spec.type, "cached", "same recipe as a cached run",
-                                  tuple(entry.warnings)))
+        if verdict.status == CACHED:
+            hashes[node_id], entries[node_id] = verdict.entry.hashes, verdict.entry
+            items.append(PlanItem(node_id, spec.type, CACHED, verdict.reason,
+                                  tuple(verdict.entry.warnings)))
         else:
-            items.append(PlanItem(node_id, spec.type, "recompute",
-                                  _why(recipe, record.get(node_id), spec, node_type, entry)))
-    return _recomputed_on_demand(graph, items, cached_entries, disk is not None)
+            items.append(PlanItem(node_id, spec.type, RECOMPUTE, verdict.reason))
+    return _recomputed_on_demand(graph, items, entries, resolver)
+
+
+def _input_hashes(graph: Graph, spec: NodeSpec, hashes: dict[str, dict[str, str]]) -> dict:
+    """The content hashes of a node's inputs, by port (lists for ``many`` ports)."""
+    node_type = registry.get(spec.type)
+    inputs: dict[str, Any] = {}
+    for port, ref in spec.input_refs():
+        out = ref.port or registry.get(graph.nodes[ref.node].type).default_output()
+        if node_type.inputs[port].many:
+            inputs.setdefault(port, []).append(hashes[ref.node][out])
+        else:
+            inputs[port] = hashes[ref.node][out]
+    return inputs
 
 
 def _recomputed_on_demand(graph: Graph, items: list[PlanItem], cached: dict[str, Any],
-                          has_disk: bool) -> list[PlanItem]:
+                          resolver: Resolver) -> list[PlanItem]:
     """The plan with the cached nodes whose values a recomputing node reads but that are
     kept nowhere (memory-only outputs in a new process, say) marked to recompute."""
     by_node = {item.node_id: index for index, item in enumerate(items)}
-
-    def at_hand(node_id: str, port: str) -> bool:
-        spec = graph.nodes[node_id]
-        node_type = registry.get(spec.type)
-        if port in cached[node_id].values:
-            return True
-        stored = has_disk and cache_policy(spec, node_type) == "default"
-        return stored and not node_type.outputs[port].memory_only
-
     # Readers come after what they read, so walking backwards settles each node
     # before the nodes it reads are looked at.
     for reader in reversed(items):  # items changes in place, only at inputs not yet reached
-        if reader.status == "cached":
+        if reader.status == CACHED:
             continue
         for _, ref in graph.nodes[reader.node_id].input_refs():
             index = by_node.get(ref.node)
-            if index is None or items[index].status != "cached":
+            if index is None or items[index].status != CACHED:
                 continue
             port = ref.port or registry.get(graph.nodes[ref.node].type).default_output()
-            if not at_hand(ref.node, port):
-                items[index] = PlanItem(ref.node, items[index].type_id, "recompute",
-                                        f"its outputs are not kept (memory only) and "
-                                        f"'{reader.node_id}' reads them")
+            if not resolver.kept(ref.node, cached[ref.node], port):
+                items[index] = PlanItem(ref.node, items[index].type_id, RECOMPUTE,
+                                        not_kept_reason(reader.node_id))
     return items
-
-
-def _why(recipe, previous: dict[str, Any] | None, spec, node_type, entry) -> str:
-    if cache_policy(spec, node_type) == "always":
-        return "cache policy 'always'"
-    if entry is not None:
-        return "a file it wrote is missing or was changed"
-    if previous is None:
-        return "not run before"
-    reasons = []
-    for name, value in recipe.params.items():
-        old = previous["params"].get(name)
-        if old != value:
-            reasons.append(f"parameter {name} changed ({_short(old)} -> {_short(value)})")
-    for port in sorted(set(recipe.inputs) | set(previous["inputs"])):
-        if recipe.inputs.get(port) != previous["inputs"].get(port):
-            reasons.append(f"input {port} changed")
-    for name in sorted(set(recipe.files) | set(previous["files"])):
-        if recipe.files.get(name) != previous["files"].get(name):
-            reasons.append(f"the file of {name} changed")
-    if not reasons:
-        reasons.append("node version changed" if recipe.key != previous["key"]
-                       else "its cache entry is gone (evicted, or another cache folder)")
-    return "; ".join(reasons)
-
-
-def _short(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 40 else text[:37] + "..."

@@ -13,7 +13,7 @@ from collections import Counter
 
 import numpy as np
 
-from animsynth.graph import In, InputError, Node, Out, Param, register, types
+from animsynth.graph import In, InputError, Node, Out, Param, hashing, register, types
 
 CALLS: Counter = Counter()  # computes per node id, in this process
 
@@ -210,3 +210,42 @@ class Slow(Node):
             time.sleep(seconds / steps)
             ctx.progress(step + 1, steps, "sleeping")
         return x + 1
+
+
+class Unstorable:
+    """A value the engine can hash (it is registered below) but the disk cache cannot
+    store, like a handle to an open library object."""
+
+    def __init__(self, data: bytes):
+        self.data = data
+
+
+hashing.update.register(Unstorable)(lambda value, h: h.update(b"unstorable:" + value.data))
+
+
+@register
+class Pack(Node):
+    """Numbers as bytes, and as a hashable value the disk cache cannot keep."""
+
+    type_id = "toy_pack"
+    inputs = {"x": In(types.Number)}
+    outputs = {"packed": Out(types.Number), "handle": Out(types.Number)}
+
+    def compute(self, ctx, x):
+        CALLS[ctx.node_id] += 1
+        data = np.asarray(x, dtype=np.float64).tobytes()
+        return {"packed": data, "handle": Unstorable(data)}
+
+
+@register
+class Unpack(Node):
+    """Bytes (or a handle) back to numbers."""
+
+    type_id = "toy_unpack"
+    inputs = {"packed": In(types.Number)}
+    outputs = {"x": Out(types.Number)}
+
+    def compute(self, ctx, packed):
+        CALLS[ctx.node_id] += 1
+        data = packed.data if isinstance(packed, Unstorable) else packed
+        return np.frombuffer(data, dtype=np.float64).copy()
