@@ -10,7 +10,7 @@ from animsynth.graph.errors import (
     NodeFailed,
     Problem,
     UnhashableValueError,
-    treat_as_input_error,
+    is_input_error,
 )
 from animsynth.graph.fileformat import load_graph, save_graph
 from animsynth.graph.model import Graph, NodeSpec, OutputRef
@@ -19,7 +19,7 @@ from animsynth.graph.registry import register
 
 __all__ = [
     "types", "GraphError", "InputError", "NodeFailed", "Problem", "UnhashableValueError",
-    "treat_as_input_error",
+    "is_input_error",
     "load_graph", "save_graph", "Graph", "NodeSpec", "OutputRef", "REQUIRED", "Context",
     "In", "Node", "Out", "Param", "register",
 ]

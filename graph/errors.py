@@ -46,12 +46,14 @@ class NodeFailed(Exception):
 
 
 # Exceptions that mean "the input is bad" (exit code 2) rather than "animsynth has a bug".
-# MemoryError is there because the work that exhausts memory is the work a graph's
-# parameters asked for (frames, sizes): the user can act on it, and a traceback helps no one.
-INPUT_ERRORS: list[type[BaseException]] = [InputError, OSError, MemoryError]
+# Exceptions that mean "the input is bad" (exit code 2) rather than "animsynth has a bug".
+# MemoryError is among them because the work that exhausts memory is the work a graph's
+# parameters asked for (frames, sizes): the user can act on it, a traceback helps no one.
+# A library's own exception class joins them by a class attribute ``bad_input = True``,
+# so that kernels need not import the engine to be understood by it.
+INPUT_ERRORS: tuple[type[BaseException], ...] = (InputError, OSError, MemoryError)
 
 
-def treat_as_input_error(error_type: type[BaseException]) -> None:
-    """Report exceptions of this type as bad input: no traceback, exit code 2."""
-    if error_type not in INPUT_ERRORS:
-        INPUT_ERRORS.append(error_type)
+def is_input_error(error: BaseException) -> bool:
+    """Whether an exception means bad input (reported without a traceback, exit code 2)."""
+    return isinstance(error, INPUT_ERRORS) or getattr(error, "bad_input", False) is True

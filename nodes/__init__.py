@@ -3,13 +3,8 @@
 Importing this package registers every node type with the engine's catalog.
 """
 
-from animsynth.graph.errors import treat_as_input_error
-from animsynth.nodes.errors import InvalidInput
-
-treat_as_input_error(InvalidInput)
-
 # Imported for their node registrations.
-from animsynth.nodes import (  # noqa: E402,F401
+from animsynth.nodes import (  # noqa: F401
     blend,
     correspondence,
     creatures,

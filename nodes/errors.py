@@ -9,3 +9,6 @@ other exception is treated as a bug.
 
 class InvalidInput(ValueError):
     """Input data that no algorithm step can use: say what is wrong and where."""
+
+    # Read by the engine (animsynth.graph.errors.is_input_error): reported as bad input.
+    bad_input = True

@@ -21,13 +21,14 @@ from animsynth.nodes.formats import (
     write_animation,
     write_mesh,
 )
+from animsynth.nodes.formats.ply import vertex_average
 from animsynth.nodes.formats.sequence import is_sequence_path, sequence_footprint
 from animsynth.nodes.indicator import blue_to_red
 
 
 @register
 class LoadMesh(Node):
-    """Read a triangle mesh: OBJ (vertex order kept exactly), PLY, OFF or NPZ."""
+    """Read a triangle mesh: OBJ (vertex order kept exactly), PLY, OFF, NPZ or USD."""
 
     type_id = "load_mesh"
     outputs = {"mesh": Out(types.Mesh, doc="the mesh as stored, polygons fan-triangulated")}
@@ -39,13 +40,13 @@ class LoadMesh(Node):
 
 @register
 class LoadAnimation(Node):
-    """Read an animation: NPZ, .glb, a folder or glob of OBJ/PLY frames, or a PC2/MDD cache."""
+    """Read an animation: NPZ, .glb, USD, a folder or glob of OBJ/PLY frames, or a PC2/MDD cache."""
 
     type_id = "load_animation"
     outputs = {"animation": Out(types.Animation, doc="reference mesh and frames"),
                "mesh": Out(types.Mesh, doc="the reference (rest) mesh alone")}
     params = {
-        "path": Param("path", doc="NPZ file, frame folder or glob, or PC2 file"),
+        "path": Param("path", doc="NPZ, .glb or USD file, frame folder or glob, or PC2/MDD file"),
         "reference": Param("path", None, doc="rest-pose mesh, for frame folders and PC2"),
         "fps": Param("float", None, range=(1e-3, 1e4), doc="frames per second "
                      "(default: the file's, else 24)"),
@@ -120,7 +121,7 @@ def inline_markers(pairs: list, n_source: int | None, n_target: int | None) -> n
 
 @register
 class SaveAnimation(Node):
-    """Write an animation: .npz, .glb (morph targets), .pc2, .mdd, or an OBJ sequence."""
+    """Write an animation: .npz, .glb (morph targets), .usd/.usda/.usdc, .pc2, .mdd, or an OBJ sequence."""
 
     type_id = "save_animation"
     version = 2  # its cache entries list every frame file it wrote
@@ -149,19 +150,26 @@ class SaveAnimation(Node):
 
 @register
 class SaveMesh(Node):
-    """Write a mesh (OBJ, PLY, NPZ); with a field, a PLY with blue-to-red face colors."""
+    """Write a mesh (OBJ, PLY, NPZ, USD); with a field, a PLY with blue-to-red face and vertex colors."""
 
     type_id = "save_mesh"
+    version = 2  # a field also colors the vertices
     inputs = {"mesh": In(types.Mesh),
-              "field": In(types.FaceField, optional=True, doc="values in [0, 1] to color faces")}
+              "field": In(types.FaceField, optional=True, doc="values in [0, 1] to color faces "
+                          "and vertices (their area-weighted average over the faces around)")}
     outputs = {"file": Out(types.File, doc="the path written")}
-    params = {"path": Param("output_path", doc="file to write")}
+    params = {"path": Param("output_path", doc="file to write: .obj (vertex order kept), .ply "
+                            "(needed with a field), .npz, .usd/.usda/.usdc")}
 
     @classmethod
     def params_problem(cls, params):
         return unwritable_mesh(params["path"])
 
     def compute(self, ctx, mesh, field, path):
-        colors = None if field is None else blue_to_red(field)
-        write_mesh(path, mesh, face_colors=colors)
+        if field is None:
+            write_mesh(path, mesh)
+        else:
+            at_vertices = vertex_average(mesh.vertices, mesh.faces, np.nan_to_num(field))
+            write_mesh(path, mesh, face_colors=blue_to_red(field),
+                       vertex_colors=blue_to_red(at_vertices))
         return path

@@ -351,11 +351,19 @@ class SPDSolver:
     ------
     InvalidInput
         the matrix is singular (an unconstrained system).
+
+    Attributes
+    ----------
+    factored : int, class attribute: how many matrices this process has factored,
+        so that a test can tell a reused factorization from a new one
     """
+
+    factored = 0
 
     def __init__(self, matrix: sp.spmatrix) -> None:
         from scipy.sparse.linalg import splu
 
+        SPDSolver.factored += 1
         self.n = int(matrix.shape[0])
         try:
             self._factor = splu(sp.csc_matrix(matrix), permc_spec="MMD_AT_PLUS_A",

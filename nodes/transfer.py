@@ -348,8 +348,18 @@ class DeformationTransfer:
 
     Examples
     --------
-    >>> solver = DeformationTransfer(target_vertices, target_faces)
-    >>> frames = solver.solve(gradients)  # (k, m, 3, 3) -> (k, n, 3)
+    A tetrahedron stretched to twice its height by its gradients, anchored at
+    its first vertex:
+
+    >>> vertices = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    >>> faces = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    >>> solver = DeformationTransfer(vertices, faces, anchors=np.array([0]))
+    >>> stretch = np.broadcast_to(np.diag([1.0, 1.0, 2.0]), (1, 4, 3, 3))
+    >>> solver.solve(stretch)[0].round(6)  # (k, m, 3, 3) -> (k, n, 3)
+    array([[0., 0., 0.],
+           [1., 0., 0.],
+           [0., 1., 0.],
+           [0., 0., 2.]])
     """
 
     def __init__(
@@ -377,13 +387,14 @@ class DeformationTransfer:
         self.faces = faces
         self.anchors = anchors
         self.n_faces = len(faces)
+        self.factorizations = 0
         self._system = self._factored(np.flatnonzero(self._used & ~np.isin(np.arange(n), anchors)),
                                       anchors)
-        self.factorizations = 1
         self._regions: OrderedDict[bytes, _Factored] = OrderedDict()
         self._anchor_response: np.ndarray | None = None
 
     def _factored(self, free: np.ndarray, fixed: np.ndarray) -> _Factored:
+        self.factorizations += 1
         return _Factored(self._laplacian, self._weighted_transpose, free, fixed, self.n_faces)
 
     def _checked_gradients(self, gradients: np.ndarray) -> np.ndarray:
@@ -494,7 +505,6 @@ class DeformationTransfer:
         key = np.packbits(free).tobytes()
         if key not in self._regions:
             self._regions[key] = self._factored(np.flatnonzero(free), np.flatnonzero(held))
-            self.factorizations += 1
             if len(self._regions) > _REGIONS_KEPT:
                 self._regions.popitem(last=False)
         self._regions.move_to_end(key)

@@ -22,10 +22,10 @@ from __future__ import annotations
 import os
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NoReturn
 
 from animsynth.graph import registry
-from animsynth.graph.errors import INPUT_ERRORS, NodeFailed
+from animsynth.graph.errors import NodeFailed, is_input_error
 from animsynth.graph.footprint import written_files
 from animsynth.graph.hashing import content_hash
 from animsynth.graph.model import Graph, NodeSpec
@@ -251,9 +251,9 @@ class Execution:
             pass  # a full or vanished cache folder costs a recomputation later, not this run
 
     # -- outcomes ---------------------------------------------------------------------
-    def _fail(self, node_id: str, error: BaseException, start: float) -> None:
+    def _fail(self, node_id: str, error: BaseException, start: float) -> NoReturn:
         spec = self.graph.nodes[node_id]
-        bad_input = isinstance(error, tuple(INPUT_ERRORS))
+        bad_input = is_input_error(error)
         failure = NodeFailed(node_id, spec.type, error, bad_input)
         self.states[node_id].error = failure
         self._finish(node_id, "failed", time.perf_counter() - start,

@@ -5,11 +5,19 @@ change a parameter, run again, and only what is downstream of the change
 computes, because the memory cache (factorizations included) stays between
 runs and the disk cache between processes.
 
->>> from animsynth.runtime import Session                     # doctest: +SKIP
->>> session = Session(graph)                                  # doctest: +SKIP
->>> session.run()["transfer"]                                 # doctest: +SKIP
->>> session.set("scribble", "faces", [1, 2, 3])               # doctest: +SKIP
->>> session.run().statuses                                    # doctest: +SKIP
+>>> import animsynth.nodes                                    # fills the catalog
+>>> from animsynth.graph import Graph
+>>> g = Graph()
+>>> bird = g.add("bird", "creature", kind="bird", triangles=2000, frames=2)
+>>> big = g.add("big", "transform", mesh=bird["mesh"], scale=[2.0, 2.0, 2.0])
+>>> session = Session(g, cache_dir=False)
+>>> session.run().statuses
+{'bird': 'computed', 'big': 'computed'}
+>>> session.set("big", "scale", [3.0, 3.0, 3.0])
+>>> session.run().statuses                                     # only what the change reaches
+{'bird': 'cached', 'big': 'computed'}
+>>> session.plan()[1].reason
+'same recipe as a cached run'
 
 :func:`plan` answers "what would run, and why" without computing
 anything, by comparing each node's recipe with the one recorded at the

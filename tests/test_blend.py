@@ -5,7 +5,7 @@ from test_partition import tube_partition
 
 from animsynth.nodes.blend import PartitionBlend, geodesic_weights, scribble_distance
 from animsynth.nodes.errors import InvalidInput
-from animsynth.nodes.mesh import bounding_box_diagonal, face_centroids
+from animsynth.nodes.mesh import SPDSolver, bounding_box_diagonal, face_centroids
 from animsynth.nodes.scribble import scribble_mask, selected_faces
 
 
@@ -37,10 +37,11 @@ def test_weights_hold_stiff_parts_and_blend_across_band():
 
 def test_factorization_reused_across_selection_changes():
     tube, parts, blend, first = _left_selected()
+    factored = SPDSolver.factored
     right = selected_faces(parts, parts == parts[np.flatnonzero(tube.right)[-1]])
     second = blend.weights(right)
     blend.weights(np.zeros(len(parts), dtype=bool))
-    assert blend.factorizations == 1
+    assert SPDSolver.factored == factored  # new selections, no new factorization
     # Symmetric selections give complementary weights on the stiff faces.
     np.testing.assert_allclose((first + second)[parts >= 0], 1.0, atol=1e-3)
 

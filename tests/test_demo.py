@@ -88,13 +88,17 @@ def test_demo_command_writes_the_animation_files(tmp_path):
                           str(tmp_path / "demo"), "--no-cache"], capture_output=True, text=True,
                          timeout=600)
     assert run.returncode == 0, run.stderr
-    for name in ("monster.npz", "monster.glb", "monster.pc2", "monster-filmstrip.png",
+    for name in ("monster.npz", "monster.glb", "monster.pc2", "monster-reference.obj",
+                 "monster-filmstrip.png",
                  "monster.gif", "bird-indicator.png", "monster-legs-partition.png",
                  "bird-monster-warp.png"):
         assert (tmp_path / "demo" / name).stat().st_size > 1000
         assert name in run.stdout
     played = read_animation(tmp_path / "demo" / "monster.glb")
     assert played.n_frames == 48
+    cached = read_animation(tmp_path / "demo" / "monster.pc2",  # the point cache's own mesh
+                            reference=tmp_path / "demo" / "monster-reference.obj")
+    assert cached.n_frames == 48 and abs(cached.frames - played.frames).max() < 1e-4
     from PIL import Image
 
     with Image.open(tmp_path / "demo" / "monster.gif") as movie:

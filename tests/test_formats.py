@@ -518,7 +518,7 @@ def test_sequence_path_errors(tmp_path):
 # --- dispatch and robustness -----------------------------------------------------------------
 
 def test_unknown_extensions_list_the_known_ones(tmp_path):
-    assert_error(r"cannot read meshes from '.stl' files \(known: .obj, .ply, .off, .npz\)",
+    assert_error(r"cannot read meshes from '.stl' files \(known: .obj, .ply, .off, .npz, .usd, .usda, .usdc\)",
                  read_mesh, tmp_path / "m.stl")
     assert_error(r"cannot write animations as '.fbx'", write_animation, tmp_path / "a.fbx",
                  wobble())

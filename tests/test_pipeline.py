@@ -14,7 +14,7 @@ from synthetic import bending_tube, face_like, smoothstep
 import animsynth.nodes  # noqa: F401
 from animsynth.graph import Graph, registry
 from animsynth.nodes.formats import write_animation
-from animsynth.nodes.mesh import Animation, Mesh, bounding_box_diagonal
+from animsynth.nodes.mesh import Animation, Mesh, SPDSolver, bounding_box_diagonal
 from animsynth.nodes.rotations import polar_decomposition
 from animsynth.runtime import Session
 
@@ -85,7 +85,8 @@ def test_scribble_change_reuses_both_factorizations(tmp_path, tube):
     pairs = [[i, i] for i in range(0, tube.animation.reference.n_vertices, 37)]
     session = Session(transfer_graph(tmp_path, tube.animation, pairs), cache_dir=False)
     first = session.run()
-    blend_system = first["blend_system"]
+    blend_system, solver = first["blend_system"], first["solver"]
+    factored, transfers_factored = SPDSolver.factored, solver.factorizations
     left = np.flatnonzero(tube.left).tolist()
     session.set("scribble", "all", False)
     session.set("scribble", "faces", left)
@@ -94,7 +95,9 @@ def test_scribble_change_reuses_both_factorizations(tmp_path, tube):
     assert result.statuses["solver"] == "cached"
     assert {n for n, s in result.statuses.items() if s == "computed"} == {
         "scribble", "selection", "weights", "layer", "result"}
-    assert result["blend_system"] is blend_system and blend_system.factorizations == 1
+    assert result["blend_system"] is blend_system and result["solver"] is solver
+    # Counted where matrices are factored: a re-factoring blend or transfer fails here.
+    assert SPDSolver.factored == factored and solver.factorizations == transfers_factored
     weights = result["weights"]
     stiff = result["parts"].parts >= 0
     assert (weights[stiff & tube.left] == 1).all() and (weights[stiff & tube.right] == 0).all()

@@ -23,9 +23,16 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse as sp
 
 from animsynth.nodes.errors import InvalidInput
-from animsynth.nodes.mesh import Animation, Mesh, bounding_box_diagonal, check_mesh
+from animsynth.nodes.mesh import (
+    Animation,
+    Mesh,
+    bounding_box_diagonal,
+    check_mesh,
+    face_cross_products,
+)
 
 PathLike = str | os.PathLike
 
@@ -235,3 +242,32 @@ def warn_float32_only(path: PathLike, error: float, size: float) -> None:
         "write .npz or an OBJ/PLY frame sequence, which store float64, or move the animation "
         "nearer the origin",
         PrecisionWarning, stacklevel=3)
+
+
+def frame_vertex_normals(positions: np.ndarray, faces: np.ndarray,
+                         fallback: np.ndarray | None = None) -> np.ndarray:
+    """Unit area-weighted vertex normals of one or several frames at once.
+
+    Parameters
+    ----------
+    positions : (n, 3) or (k, n, 3) float array
+    faces : (m, 3) int array, counter-clockwise
+    fallback : (n, 3) float array of unit rows, optional; used where a vertex
+        has no normal (no face with area uses it); default +Y
+
+    Returns
+    -------
+    float64 array of the shape of ``positions``, every row of unit length
+    """
+    positions = np.asarray(positions, dtype=np.float64)
+    n, m = positions.shape[-2], len(faces)
+    cross = face_cross_products(positions, faces)  # (..., m, 3)
+    incidence = sp.csr_matrix((np.ones(3 * m), (faces.ravel(), np.repeat(np.arange(m), 3))),
+                              shape=(n, m))
+    frames = cross.reshape(-1, m, 3)
+    summed = (incidence @ frames.transpose(1, 0, 2).reshape(m, -1)).reshape(n, -1, 3)
+    summed = summed.transpose(1, 0, 2).reshape(positions.shape)
+    norm = np.linalg.norm(summed, axis=-1, keepdims=True)
+    if fallback is None:
+        fallback = np.broadcast_to(np.array([0.0, 1.0, 0.0]), (n, 3))
+    return np.where(norm > 0, summed / np.where(norm > 0, norm, 1.0), fallback)

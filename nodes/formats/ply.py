@@ -41,7 +41,7 @@ from animsynth.nodes.formats.common import (
 )
 from animsynth.nodes.formats.polygons import fan_triangulate, ragged_positions
 from animsynth.nodes.formats.text import tokenize
-from animsynth.nodes.mesh import Mesh, check_mesh
+from animsynth.nodes.mesh import Mesh, check_mesh, face_areas
 
 _TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
@@ -454,18 +454,28 @@ def _face_triangles(body: _Body, element: _Element, columns: list, n_vertices: i
     return fan_triangulate(corners, sizes)
 
 
-def write_ply(path: PathLike, mesh: Mesh, face_colors: np.ndarray | None = None) -> None:
-    """Write a mesh as binary little-endian PLY, optionally with a color per face.
+def write_ply(
+    path: PathLike,
+    mesh: Mesh,
+    face_colors: np.ndarray | None = None,
+    vertex_colors: np.ndarray | None = None,
+) -> None:
+    """Write a mesh as binary little-endian PLY, optionally with a color per face and per vertex.
 
     Vertices are ``x y z``, float32 when float32 holds the mesh (see
-    :mod:`.common`), else double; either reads back exactly. Faces are ``list
-    uchar int vertex_indices`` followed, with colors, by ``uchar red green blue``.
+    :mod:`.common`), else double; either reads back exactly. With vertex
+    colors, ``uchar red green blue`` follow them. Faces are ``list uchar int
+    vertex_indices`` followed, with face colors, by ``uchar red green blue``.
+    Open3D, MeshLab and Blender show the vertex colors; plyfile and our reader
+    see both.
 
     Parameters
     ----------
     path : the .ply file, replaced atomically
     mesh : Mesh with (n, 3) vertices and (m, 3) faces
     face_colors : (m, 3) array, optional; uint8 (0..255) or float in [0, 1]
+    vertex_colors : (n, 3) array, optional; uint8 (0..255) or float in [0, 1]
+        (:func:`vertex_average` of a face field gives them)
 
     Raises
     ------
@@ -474,6 +484,8 @@ def write_ply(path: PathLike, mesh: Mesh, face_colors: np.ndarray | None = None)
     """
     check_mesh_to_write(path, mesh)
     colors = None if face_colors is None else _colors_as_bytes(path, face_colors, mesh.n_faces)
+    at_vertices = None if vertex_colors is None else _colors_as_bytes(
+        path, vertex_colors, mesh.n_vertices, "vertex_colors")
     fields = [("corners", "u1"), ("indices", "<i4", (3,))]
     if colors is not None:
         fields.append(("rgb", "u1", (3,)))
@@ -485,29 +497,69 @@ def write_ply(path: PathLike, mesh: Mesh, face_colors: np.ndarray | None = None)
     color_header = "property uchar red\nproperty uchar green\nproperty uchar blue\n"
     dtype = np.dtype(storage_dtype(mesh_size(mesh), mesh.vertices)).newbyteorder("<")
     coordinate = "float" if dtype.itemsize == 4 else "double"
+    vertex_records = np.empty(mesh.n_vertices, dtype=[("xyz", dtype, (3,))] + (
+        [("rgb", "u1", (3,))] if at_vertices is not None else []))
+    vertex_records["xyz"] = mesh.vertices
+    if at_vertices is not None:
+        vertex_records["rgb"] = at_vertices
     header = (
         "ply\nformat binary_little_endian 1.0\ncomment written by animsynth\n"
         f"element vertex {mesh.n_vertices}\n"
         f"property {coordinate} x\nproperty {coordinate} y\nproperty {coordinate} z\n"
+        f"{color_header if at_vertices is not None else ''}"
         f"element face {mesh.n_faces}\nproperty list uchar int vertex_indices\n"
         f"{color_header if colors is not None else ''}end_header\n"
     )
     with atomic_write(path) as file:
         file.write(header.encode("ascii"))
-        file.write(mesh.vertices.astype(dtype).tobytes())
+        file.write(vertex_records.tobytes())
         file.write(records.tobytes())
 
 
-def _colors_as_bytes(path: PathLike, colors: np.ndarray, n_faces: int) -> np.ndarray:
-    """Face colors as (m, 3) uint8: integers must be 0..255, floats in [0, 1]."""
+def vertex_average(vertices: np.ndarray, faces: np.ndarray, face_values: np.ndarray) -> np.ndarray:
+    """Area-weighted average of face values over the faces around each vertex.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+    face_values : (m,) or (m, c) float array
+
+    Returns
+    -------
+    (n,) or (n, c) float64 array; the plain mean of the faces around a vertex
+    whose faces all have zero area, and 0 for a vertex no face uses.
+    """
+    values = np.asarray(face_values, dtype=np.float64)
+    flat = values.reshape(len(faces), -1)
+    areas = face_areas(vertices, faces)
+    corners = faces.ravel()
+    n = len(vertices)
+    result = []
+    for weights in (np.repeat(areas, 3), np.ones(3 * len(faces))):
+        total = np.bincount(corners, weights=weights, minlength=n)
+        sums = np.stack([np.bincount(corners, weights=weights * np.repeat(flat[:, c], 3),
+                                     minlength=n) for c in range(flat.shape[1])], axis=1)
+        result.append((sums, total))
+    (sums, total), (plain_sums, plain_total) = result
+    average = np.divide(sums, total[:, None], out=np.zeros_like(sums), where=total[:, None] > 0)
+    plain = np.divide(plain_sums, plain_total[:, None], out=np.zeros_like(plain_sums),
+                      where=plain_total[:, None] > 0)
+    average = np.where(total[:, None] > 0, average, plain)
+    return average.reshape((n,) + values.shape[1:])
+
+
+def _colors_as_bytes(path: PathLike, colors: np.ndarray, count: int,
+                     name: str = "face_colors") -> np.ndarray:
+    """Colors as (count, 3) uint8: integers must be 0..255, floats in [0, 1]."""
     colors = np.asarray(colors)
-    if colors.shape != (n_faces, 3):
-        raise InvalidInput(f"{path}: not written: face_colors have shape {colors.shape}, "
-                           f"expected ({n_faces}, 3)")
+    if colors.shape != (count, 3):
+        raise InvalidInput(f"{path}: not written: {name} have shape {colors.shape}, "
+                           f"expected ({count}, 3)")
     if colors.dtype.kind == "f":
         if not (np.isfinite(colors).all() and colors.min() >= 0 and colors.max() <= 1):
-            raise InvalidInput(f"{path}: not written: float face_colors must be in [0, 1]")
+            raise InvalidInput(f"{path}: not written: float {name} must be in [0, 1]")
         return np.round(colors * 255).astype(np.uint8)
     if colors.dtype.kind not in "iu" or colors.min() < 0 or colors.max() > 255:
-        raise InvalidInput(f"{path}: not written: integer face_colors must be in 0..255")
+        raise InvalidInput(f"{path}: not written: integer {name} must be in 0..255")
     return colors.astype(np.uint8)
