@@ -296,6 +296,20 @@ class DiskCache:
             found.append((used, key, size))
         return found
 
+    def clear(self) -> int:
+        """Remove every entry and run record (only the files this cache writes).
+
+        Returns
+        -------
+        int, the number of entries removed.
+        """
+        entries = self.entries()
+        for _, key, _ in entries:
+            self.discard(key)
+        for record in (self.root / "runs").glob("*.json"):
+            record.unlink(missing_ok=True)
+        return len(entries)
+
     def trim(self) -> int:
         """Evict least recently used entries until the folder is within ``max_bytes``, and
         remove the temporary files of killed writers.

@@ -66,6 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="animsynth", description=(
         "Assemble new mesh animations from existing ones (Wang & Lee, "
         "'Example-driven Animation Synthesis') with a cached node-graph engine."))
+    parser.add_argument("--version", action="version", version=f"animsynth {package_version()}")
     commands = parser.add_subparsers(dest="command", required=True)
 
     def graph_command(name: str, help_text: str) -> argparse.ArgumentParser:
@@ -115,6 +116,11 @@ def build_parser() -> argparse.ArgumentParser:
                         help="address to listen on (default: %(default)s, this machine only)")
     studio.add_argument("--port", type=int, default=8080,
                         help="port (default %(default)s; the next free one when taken)")
+    cache = commands.add_parser("cache", help="the disk cache: where it is, how big, or clear it")
+    cache.add_argument("action", choices=["info", "clear"], help="info: folder, entries, size; "
+                       "clear: remove every entry and run record")
+    cache.add_argument("--cache", metavar="DIR",
+                       help="the cache folder (default: $ANIMSYNTH_CACHE or the per-user folder)")
     nodes = commands.add_parser("nodes", help="the node catalog")
     nodes.add_argument("type", nargs="?", help="one node type, in full")
     return parser
@@ -330,6 +336,38 @@ def command_studio(args) -> int:
     return EXIT_OK
 
 
+def package_version() -> str:
+    """The installed distribution's version (pyproject.toml's)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("animsynth")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
+
+
+def command_cache(args) -> int:
+    from animsynth.runtime.cache import DiskCache
+    from animsynth.runtime.session import default_cache_dir
+
+    root = Path(args.cache) if args.cache else default_cache_dir()
+    if root is None:
+        raise UsageError("no home folder for the per-user cache; give --cache DIR")
+    if not (root / "objects").is_dir():
+        print(f"{root}: no cache there yet")
+        return EXIT_OK
+    cache = DiskCache(root)
+    entries = cache.entries()
+    if args.action == "info":
+        size = sum(nbytes for _, _, nbytes in entries)
+        print(f"{root}: {len(entries)} entries, {size / 2**20:.1f} MB "
+              f"(limit {cache.max_bytes / 2**30:.0f} GB, least recently used evicted)")
+        return EXIT_OK
+    removed = cache.clear()
+    print(f"{root}: removed {removed} entries and the run records")
+    return EXIT_OK
+
+
 def command_nodes(args) -> int:
     if args.type is None:
         for type_id in registry.type_ids():
@@ -362,7 +400,7 @@ def describe_node_type(node_type) -> str:
 
 COMMANDS = {"run": command_run, "plan": command_plan, "validate": command_validate,
             "nodes": command_nodes, "demo": command_demo, "bench": command_bench,
-            "studio": command_studio}
+            "studio": command_studio, "cache": command_cache}
 
 if __name__ == "__main__":
     sys.exit(main())

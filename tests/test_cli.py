@@ -214,3 +214,18 @@ def test_unwritable_report_or_demo_folder_is_one_message_and_exit_2(graph_file, 
     (tmp_path / "a-file").write_text("")
     demo = animsynth("demo", "--out", str(tmp_path / "a-file" / "x"), cwd=tmp_path)
     assert demo.returncode == 2 and "Traceback" not in demo.stderr and "--out" in demo.stderr
+
+
+def test_version_and_the_cache_command(graph_file, tmp_path):
+    version = animsynth("--version", cwd=tmp_path)
+    assert version.returncode == 0 and version.stdout.startswith("animsynth 0.")
+    report(tmp_path)  # fills ./cache
+    info = animsynth("cache", "info", "--cache", "cache", cwd=tmp_path)
+    assert info.returncode == 0 and "6 entries" in info.stdout
+    cleared = animsynth("cache", "clear", "--cache", "cache", cwd=tmp_path)
+    assert cleared.returncode == 0 and "removed 6 entries" in cleared.stdout
+    assert not list((tmp_path / "cache" / "objects").glob("*/*.json"))
+    assert set(report(tmp_path).values()) == {"computed"}  # nothing cached any more
+    (tmp_path / "other.txt").write_text("mine")
+    animsynth("cache", "clear", "--cache", ".", cwd=tmp_path)
+    assert (tmp_path / "other.txt").read_text() == "mine"  # only the cache's own files go
