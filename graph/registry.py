@@ -46,8 +46,35 @@ def type_ids() -> list[str]:
 
 def suggest(name: str, candidates) -> str:
     """' (did you mean ...?)' for the closest candidate, or '' when none is close."""
-    close = difflib.get_close_matches(name, list(candidates), n=1)
-    return f" (did you mean {close[0]!r}?)" if close else ""
+    return Suggester(candidates)(name)
+
+
+class Suggester:
+    """:func:`suggest` against one set of candidates, indexed once for many questions.
+
+    difflib's comparison is slow, so among many candidates (the node ids of a big
+    graph) only up to :attr:`POOL` that begin like the name and are about as long
+    are compared: asking about every dangling reference of 8,000 bad nodes against
+    all ids took minutes.
+    """
+
+    POOL = 200
+
+    def __init__(self, candidates) -> None:
+        self.buckets: dict[tuple[str, int], list[str]] = {}
+        for candidate in candidates:
+            if isinstance(candidate, str):
+                self.buckets.setdefault((candidate[:1], len(candidate)), []).append(candidate)
+
+    def __call__(self, name: str) -> str:
+        slack = 2 + len(name) // 4
+        pool: list[str] = []
+        for length in range(max(0, len(name) - slack), len(name) + slack + 1):
+            pool += self.buckets.get((name[:1], length), [])[: self.POOL - len(pool)]
+            if len(pool) >= self.POOL:
+                break
+        close = difflib.get_close_matches(name, pool, n=1)
+        return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def _qualified(cls: type) -> str:

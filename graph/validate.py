@@ -83,14 +83,16 @@ def schema_problems(data: Any) -> list[Problem]:
 def graph_problems(graph: Graph) -> list[Problem]:
     """Every problem of a graph: each node's, cycles, and outputs that overwrite inputs."""
     problems = []
+    node_ids = registry.Suggester(graph.nodes)  # one index for every dangling reference
     for spec in graph.nodes.values():
-        problems += node_problems(spec, graph.nodes, graph.base_dir)
+        problems += node_problems(spec, graph.nodes, graph.base_dir, node_ids)
     problems += cycle_problems(graph)
     problems += overwrite_problems(graph)
     return problems
 
 
-def node_problems(spec: NodeSpec, nodes: dict[str, NodeSpec], base_dir: Path) -> list[Problem]:
+def node_problems(spec: NodeSpec, nodes: dict[str, NodeSpec], base_dir: Path,
+                  node_ids: registry.Suggester | None = None) -> list[Problem]:
     """Problems of one node: its id, type, parameters and inputs."""
     where = f"nodes.{spec.id}"
     problems = []
@@ -104,7 +106,7 @@ def node_problems(spec: NodeSpec, nodes: dict[str, NodeSpec], base_dir: Path) ->
                                    + "; `animsynth nodes` lists them")]
     if spec.cache is not None and spec.cache not in CACHE_POLICIES:
         problems.append(Problem(f"{where}.cache", f"must be one of {list(CACHE_POLICIES)}"))
-    return problems + param_problems(spec, base_dir) + input_problems(spec, nodes)
+    return problems + param_problems(spec, base_dir) + input_problems(spec, nodes, node_ids)
 
 
 def param_problems(spec: NodeSpec, base_dir: Path, only: str | None = None) -> list[Problem]:
@@ -158,7 +160,8 @@ def missing_path(value: str, base_dir: Path) -> str | None:
     return f"no such file {value!r}{hint}"
 
 
-def input_problems(spec: NodeSpec, nodes: dict[str, NodeSpec]) -> list[Problem]:
+def input_problems(spec: NodeSpec, nodes: dict[str, NodeSpec],
+                   node_ids: registry.Suggester | None = None) -> list[Problem]:
     """Unknown ports, missing required inputs, dangling references, type mismatches."""
     node_type = registry.get(spec.type)
     where = f"nodes.{spec.id}.inputs"
@@ -175,7 +178,8 @@ def input_problems(spec: NodeSpec, nodes: dict[str, NodeSpec]) -> list[Problem]:
             problems.append(Problem(f"{where}.{port}", f"expected {expected}"))
             continue
         for text in source if isinstance(source, list) else [source]:
-            problems += reference_problems(f"{where}.{port}", text, declared.type, nodes)
+            problems += reference_problems(f"{where}.{port}", text, declared.type, nodes,
+                                           node_ids)
     for port, declared in node_type.inputs.items():
         if not declared.optional and port not in spec.inputs:
             problems.append(Problem(f"{where}.{port}", f"required input of {spec.type} is not "
@@ -183,13 +187,14 @@ def input_problems(spec: NodeSpec, nodes: dict[str, NodeSpec]) -> list[Problem]:
     return problems
 
 
-def reference_problems(where: str, text: str, expected, nodes: dict[str, NodeSpec]) -> list[Problem]:
+def reference_problems(where: str, text: str, expected, nodes: dict[str, NodeSpec],
+                       node_ids: registry.Suggester | None = None) -> list[Problem]:
     """Problems of one ``"node.port"`` reference feeding a port of type ``expected``."""
     ref = OutputRef.parse(text)
     upstream = nodes.get(ref.node)
     if upstream is None:
         return [Problem(where, f"refers to {ref.node!r}, which is not a node of this graph"
-                        + registry.suggest(ref.node, nodes))]
+                        + (node_ids or registry.Suggester(nodes))(ref.node))]
     upstream_type = registry.get(upstream.type)
     if upstream_type is None:
         return []  # reported at the upstream node
