@@ -257,8 +257,41 @@ def table(results: dict) -> str:
     return "\n".join(lines)
 
 
-def run_bench(sizes: list[str], data: Path, repeats: int, json_path: str | None) -> int:
-    """Measure each size in a child process, print the table, write the JSON."""
+def profile_change(size: str, data: Path, top: int = 20) -> str:
+    """Where a scribble change's time goes: one change, after a cold run, under cProfile,
+    as the ``top`` functions by their own time and by time including calls."""
+    import cProfile
+    import io
+    import pstats
+
+    from animsynth.runtime.cli import load_plugins
+
+    load_plugins()
+    graph, _, scribbles = scenario(size, data)
+    session = Session(graph, cache_dir=False, memory_bytes=MEMORY[size])
+    timed_run(session, ["transfer"])
+    session.set("scribble", "spheres", scribbles[1])
+    profiler = cProfile.Profile()
+    profiler.enable()
+    seconds, per_node = timed_run(session, ["transfer"])
+    profiler.disable()
+    out = io.StringIO()
+    out.write(f"{size}: a scribble change took {seconds:.3f} s; nodes computed: "
+              + ", ".join(f"{n} {s:.3f} s" for n, s in per_node.items()) + "\n")
+    for order in ("tottime", "cumulative"):
+        stats = pstats.Stats(profiler, stream=out)
+        stats.strip_dirs().sort_stats(order).print_stats(top)
+    return out.getvalue()
+
+
+def run_bench(sizes: list[str], data: Path, repeats: int, json_path: str | None,
+              profile: bool = False) -> int:
+    """Measure each size in a child process, print the table, write the JSON; with
+    ``profile``, print where a scribble change's time goes instead."""
+    if profile:
+        for size in sizes:
+            print(profile_change(size, data))
+        return 0
     results = {}
     for size in sizes:
         print(f"measuring {size} ...", file=sys.stderr, flush=True)

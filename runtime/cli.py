@@ -107,6 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     bench.add_argument("--repeats", type=int, default=3, help="cold runs per size (default 3); "
                        "scribble changes and pose edits are repeated twice as often")
+    bench.add_argument("--profile", action="store_true", help="print where a scribble change's "
+                       "time goes (cProfile, top functions) instead of the table")
     bench.add_argument("--data", metavar="DIR", help="the shared data folder "
                        "(default: ../shared/data beside the checkout)")
     studio = graph_command("studio", "a local web app to scribble layers with a brush and "
@@ -309,7 +311,7 @@ def command_bench(args) -> int:
     if not 1 <= args.repeats <= 4:
         raise UsageError("--repeats must be 1 to 4 (the bench has 8 distinct scribble changes)")
     data = Path(args.data) if args.data else DEFAULT_DATA
-    return run_bench(args.sizes, data, args.repeats, args.json)
+    return run_bench(args.sizes, data, args.repeats, args.json, args.profile)
 
 
 STUDIO_CACHE = ".animsynth-cache"

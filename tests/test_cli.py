@@ -185,6 +185,15 @@ def test_truncated_cache_entry_is_recomputed_not_fatal(graph_file, tmp_path):
     np.testing.assert_array_equal(np.loadtxt(tmp_path / "out" / "y.txt"), [20.0, 30.0])
 
 
+def test_bench_profile_shows_where_a_scribble_change_goes(tmp_path):
+    run = animsynth("bench", "--sizes", "dino", "--profile", cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    first = run.stdout.splitlines()[0]
+    assert first.startswith("dino: a scribble change took") and "transfer" in first
+    assert "Ordered by: internal time" in run.stdout and "cumulative" in run.stdout
+    assert "blend_gradients" in run.stdout  # the kernels, not only the engine
+
+
 def test_bench_measures_a_size_and_writes_the_json_outside_checks_read(tmp_path):
     out = tmp_path / "bench.json"
     run = animsynth("bench", "--sizes", "dino", "--repeats", "1", "--json", str(out), cwd=tmp_path)
