@@ -12,6 +12,7 @@ from animsynth.nodes import (  # noqa: F401
     gradients,
     indicator,
     interpolate,
+    intersections,
     io,
     partition,
     pose,

@@ -21,13 +21,16 @@ c marking the constrained faces and t their targets (1 selected, 0 not).
   solve. A connected piece of the mesh without any stiff face would leave
   the system singular: its faces are held at 0 (they keep the base).
 - Geodesic mode (section 4, Fig. 11; no stiff parts, e.g. faces): scribbled
-  faces are held at 1, faces farther than ``distance`` from the scribble are
-  held at 0, and Eq. 5 fills the band in between. The distance is the
-  shortest path over the face adjacency graph with edges weighted by
-  centroid distance (Dijkstra, ``scipy.sparse.csgraph``), from the scribbled
-  faces outward. It overestimates the true geodesic by the zigzag of the
-  face graph (a few percent on regular meshes), which is harmless for a
-  user-chosen falloff width, and costs one multi-source Dijkstra.
+  faces are held at 1, faces at least ``distance`` from the scribble are
+  held at 0, and Eq. 5 fills the band in between. The distance is the true
+  geodesic distance on the surface from the scribbled faces' vertices, by
+  the heat method (Crane, Weischedel and Wardetzky 2013: one backward Euler
+  heat step of time h^2 from the sources, its normalized gradient, a Poisson
+  solve), computed by potpourri3d's ``MeshHeatMethodDistanceSolver`` on an
+  intrinsic Delaunay triangulation, which copes with poor triangles; a face
+  takes the mean of its corners' distances. Within a few percent of the
+  exact geodesic (a shortest path over the face graph overestimated it by
+  the graph's zigzag), and one sparse factorization.
 
 Weights are clipped to [0, 1]; the soft constraints leave them off by about
 1/kappa otherwise.
@@ -37,7 +40,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.sparse.csgraph import connected_components
 
 from animsynth.graph import In, Node, Out, Param, register, types
 from animsynth.nodes.errors import InvalidInput
@@ -46,7 +49,6 @@ from animsynth.nodes.mesh import (
     bounding_box_diagonal,
     check_mesh,
     face_adjacency,
-    face_centroids,
 )
 
 KAPPA = 1e4
@@ -148,11 +150,14 @@ class PartitionBlend:
 
 
 def scribble_distance(vertices: np.ndarray, faces: np.ndarray, scribbled: np.ndarray) -> np.ndarray:
-    """Approximate geodesic distance of every face from the scribbled faces.
+    """Geodesic distance of every face from the scribbled faces, by the heat method.
 
-    Shortest paths over the face adjacency graph, edges weighted by the
-    distance between the two centroids; 0 on scribbled faces, Inf where no
-    path leads.
+    The sources are the scribbled faces' vertices; every face gets the mean
+    of its three corners' distances, so scribbled faces are at 0 and their
+    neighbours at about a third of a face width. The mesh is solved in units
+    of its bounding-box diagonal (so that a mesh in millimetres gives the same
+    answer as in metres) and the result scaled back. Faces on pieces of the
+    mesh (face adjacency) without a scribbled face are at Inf.
 
     Parameters
     ----------
@@ -167,14 +172,51 @@ def scribble_distance(vertices: np.ndarray, faces: np.ndarray, scribbled: np.nda
     scribbled = np.asarray(scribbled, dtype=bool)
     if not scribbled.any():
         raise InvalidInput("geodesic blending needs a scribble with at least one face")
-    centroids = face_centroids(vertices, faces)
-    pairs = face_adjacency(faces)
-    m = len(faces)
-    # A zero-length edge would be read as "no edge" by csgraph; keep it a tiny positive.
-    length = np.linalg.norm(centroids[pairs[:, 0]] - centroids[pairs[:, 1]], axis=1)
-    length = np.maximum(length, np.finfo(float).tiny)
-    graph = sp.csr_matrix((length, (pairs[:, 0], pairs[:, 1])), shape=(m, m))
-    return dijkstra(graph, directed=False, indices=np.flatnonzero(scribbled), min_only=True)
+    faces = np.asarray(faces, dtype=np.int64)
+    used, compact = np.unique(faces, return_inverse=True)
+    compact = compact.reshape(faces.shape)
+    diagonal = bounding_box_diagonal(vertices) or 1.0
+    points = (np.asarray(vertices, dtype=np.float64)[used] - vertices[used].min(axis=0)) / diagonal
+    sources = np.unique(compact[scribbled])
+    distance = heat_method_distance(points, compact, sources)[compact].mean(axis=1) * diagonal
+    reached = _held_anywhere(face_graph_laplacian(faces), scribbled)
+    return np.where(reached & np.isfinite(distance), distance, np.inf)
+
+
+def heat_method_distance(vertices: np.ndarray, faces: np.ndarray, sources: np.ndarray,
+                         ) -> np.ndarray:
+    """Geodesic distance of every vertex from the nearest source vertex (heat method).
+
+    potpourri3d's solver, on an intrinsic Delaunay triangulation of the mesh
+    (robust to thin and degenerate triangles); on a mesh it cannot build
+    that triangulation of, on the mesh as it is.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array, every vertex used by a face
+    faces : (m, 3) int array
+    sources : (s,) int array of vertex ids, at least one
+
+    Returns
+    -------
+    (n,) float64 array, 0 at the sources, in the vertices' units
+    """
+    try:
+        import potpourri3d
+    except ImportError:
+        raise InvalidInput("geodesic_weights needs the package potpourri3d "
+                           "(pip install potpourri3d)") from None
+    try:
+        solver = potpourri3d.MeshHeatMethodDistanceSolver(vertices, faces, use_robust=True)
+    except (RuntimeError, ValueError):
+        solver = potpourri3d.MeshHeatMethodDistanceSolver(vertices, faces, use_robust=False)
+    distance = np.asarray(solver.compute_distance_multisource(np.asarray(sources).tolist()),
+                          dtype=np.float64)
+    # The Poisson solve fixes distance only up to a constant, and inside a large source
+    # set the smoothed values dip below the rim's. The sources are at 0 by definition,
+    # and nothing is nearer.
+    distance[sources] = 0.0
+    return np.maximum(distance, 0.0)
 
 
 def geodesic_weights(
@@ -196,7 +238,7 @@ def geodesic_weights(
 
     Returns
     -------
-    (m,) float64 array in [0, 1]: 1 on scribbled faces, 0 beyond the band (and
+    (m,) float64 array in [0, 1]: 1 on scribbled faces, 0 from the band's end on (and
     on pieces of the mesh the scribble does not reach), Eq. 5 in the band.
     """
     check_mesh(vertices, faces)
@@ -206,7 +248,8 @@ def geodesic_weights(
     if not (np.isfinite(distance) and distance >= 0):
         raise InvalidInput(f"falloff distance {distance} must be a non-negative number")
     reach = scribble_distance(vertices, faces, scribbled)
-    far = reach > distance * bounding_box_diagonal(vertices)
+    # At least the band's width away (not more than it: a band of width 0 is a hard cut).
+    far = ~scribbled & (reach >= distance * bounding_box_diagonal(vertices))
     held = scribbled | far
     matrix = smooth_weights_matrix(face_graph_laplacian(faces), held, kappa)
     target = scribbled.astype(np.float64)

@@ -286,7 +286,13 @@ def command_demo(args) -> int:
     if result.failures:
         for failure in result.failures:
             print(f"animsynth: demo: {failure}", file=sys.stderr)
-        return EXIT_INTERNAL
+        written = [path for path in written if path.exists()]
+        if written:
+            print(f"The demo wrote {len(written)} files to {out} all the same:")
+            for path in written:
+                print(f"  {path.relative_to(out)}")
+        # A missing system library (the pictures' open3d) is the machine's, not a bug.
+        return EXIT_BAD_INPUT if all(f.bad_input for f in result.failures) else EXIT_INTERNAL
     print(f"The demo wrote {len(written)} files to {out}:")
     for path in written:
         print(f"  {path.relative_to(out)}")

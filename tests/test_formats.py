@@ -518,8 +518,8 @@ def test_sequence_path_errors(tmp_path):
 # --- dispatch and robustness -----------------------------------------------------------------
 
 def test_unknown_extensions_list_the_known_ones(tmp_path):
-    assert_error(r"cannot read meshes from '.stl' files \(known: .obj, .ply, .off, .npz, .usd, .usda, .usdc\)",
-                 read_mesh, tmp_path / "m.stl")
+    assert_error(r"cannot read meshes from '.stl' files "
+                 r"\(known: .obj, .ply, .off, .npz, .usd, .usda, .usdc\)", read_mesh, tmp_path / "m.stl")
     assert_error(r"cannot write animations as '.fbx'", write_animation, tmp_path / "a.fbx",
                  wobble())
     assert_error(r"no such file", read_mesh, tmp_path / "missing.obj")

@@ -1,15 +1,14 @@
-"""Pictures: heat maps, partitions, pairs, filmstrips and GIFs, with both renderers.
+"""Pictures: heat maps, partitions, pairs, filmstrips and GIFs, ray cast through open3d.
 
-Most tests use the software renderer (the default: fast, always there); the
-ones named ``open3d`` run the open3d worker and are skipped where open3d is not
-installed. open3d's llvmpipe stalls on some coarse meshes here, so the mesh of
-those tests is a finer sphere, on which it has never stalled.
+The renderer is checked on shapes whose picture is known: a cube's front face
+is a square whose corners the camera projects, a sphere's outline is a
+circle of known radius, and the headlight makes a face as bright as the
+cosine between its normal and the view.
 """
 
 from __future__ import annotations
 
 import importlib.util
-import logging
 
 import numpy as np
 import pytest
@@ -18,9 +17,10 @@ from PIL import Image
 import animsynth.nodes  # noqa: F401  (registers the loaders and the geometry nodes)
 from animsynth.graph import Graph, In, Node, Out, register, types
 from animsynth.nodes.formats import write_animation, write_mesh
+from animsynth.nodes.indicator import blue_to_red
 from animsynth.nodes.mesh import Animation, Mesh, face_centroids
 from animsynth.nodes.render import (
-    RENDERER_ENV,
+    Panel,
     View,
     animation_pictures,
     backend,
@@ -33,12 +33,18 @@ from animsynth.nodes.render import (
     write_png,
 )
 from animsynth.nodes.render.camera import project
+from animsynth.nodes.render.legend import BAR_STRIP, LEGEND_STRIP, LINE
 from animsynth.nodes.render.nodes import partition_labels
 from animsynth.nodes.render.pictures import GAP, GAP_COLOR
-from animsynth.nodes.render.shading import hsv_to_rgb
+from animsynth.nodes.render.shading import (
+    AMBIENT,
+    CLAY,
+    FLEXIBLE_GREY,
+    hsv_to_rgb,
+    partition_colors,
+)
 from animsynth.runtime import Session
 
-HAS_OPEN3D = importlib.util.find_spec("open3d") is not None
 FRONT = View(160, 120, azimuth=0.0, elevation=0.0)  # +X is to the right of the picture
 
 
@@ -95,30 +101,12 @@ def assert_picture(image: np.ndarray, shape: tuple[int, int]) -> None:
     assert 0.05 < foreground(image).mean() < 0.95
 
 
-@pytest.fixture
-def software(monkeypatch):
-    monkeypatch.delenv(RENDERER_ENV, raising=False)  # the default
-
-
-@pytest.fixture
-def open3d(monkeypatch):
-    if not HAS_OPEN3D:
-        pytest.skip("open3d is not installed")
-    monkeypatch.setenv(RENDERER_ENV, "open3d")
-    monkeypatch.setattr(backend, "_open3d_failure", None)
-    # The worker's time limit guards users against a stalled renderer; on a busy test
-    # machine it must not turn a slow picture into a failed test.
-    monkeypatch.setattr(backend, "WORKER_TIMEOUT", 900.0)
-
-
-@pytest.mark.parametrize("renderer", ["software", "open3d"])
-def test_heat_map_is_blue_where_the_field_is_0_and_red_where_it_is_1(renderer, request):
-    request.getfixturevalue(renderer)
+def test_heat_map_is_blue_where_the_field_is_0_and_red_where_it_is_1():
     sphere = uv_sphere(24, 48)
     rendered = field_picture(sphere, x_halves(sphere), FRONT)
     image = rendered.images[0]
     assert_picture(image, (120, 160))
-    assert rendered.renderer.startswith(renderer)  # not a silent fall back
+    assert rendered.renderer.startswith("open3d") and "RaycastingScene" in rendered.renderer
     half = image.shape[1] // 2
     left, right = image[:, :half], image[:, half:]
     assert blue(left).sum() > 0.9 * foreground(left).sum() > 0
@@ -126,13 +114,13 @@ def test_heat_map_is_blue_where_the_field_is_0_and_red_where_it_is_1(renderer, r
     assert not red(left).any() and not blue(right).any()
 
 
-def test_heat_map_range_maps_low_to_blue_and_high_to_red(software):
+def test_heat_map_range_maps_low_to_blue_and_high_to_red():
     sphere = uv_sphere()
     image = field_picture(sphere, 10 + 5 * x_halves(sphere), FRONT, low=10, high=15).images[0]
     assert blue(image[:, :80]).any() and red(image[:, 80:]).any()
 
 
-def test_bad_fields_are_rejected_with_a_message(software):
+def test_bad_fields_are_rejected_with_a_message():
     sphere = uv_sphere()
     with pytest.raises(ValueError, match="one value per face"):
         field_picture(sphere, np.zeros(3))
@@ -140,74 +128,18 @@ def test_bad_fields_are_rejected_with_a_message(software):
         field_picture(sphere, np.full(sphere.n_faces, np.nan))
 
 
-def test_open3d_and_software_pictures_agree_but_at_edges(open3d, monkeypatch):
-    sphere = uv_sphere(24, 48)
-    field = face_centroids(sphere.vertices, sphere.faces)[:, 1] * 0.5 + 0.5
-    view = View(200, 150)
-    drawn = field_picture(sphere, field, view).images[0].astype(int)
-    monkeypatch.setenv(RENDERER_ENV, "software")
-    reference = field_picture(sphere, field, view).images[0].astype(int)
-    difference = np.abs(drawn - reference).max(axis=2)
-    assert np.mean(difference > 24) < 0.03  # antialiased silhouette pixels only
-
-
-def test_worker_failure_falls_back_to_software_and_says_so(monkeypatch, caplog):
-    monkeypatch.setenv(RENDERER_ENV, "open3d")
-    monkeypatch.setattr(backend, "_open3d_failure", None)
-    monkeypatch.setattr(backend.importlib.util, "find_spec", lambda name: object())
-    monkeypatch.setattr(backend.sys, "executable", "/bin/false")  # a worker that dies at once
-    sphere = uv_sphere()
-    with caplog.at_level(logging.WARNING, logger="animsynth.render"):
-        rendered = field_picture(sphere, x_halves(sphere), FRONT)
-    assert rendered.renderer == backend.SOFTWARE
-    assert "software renderer" in caplog.text and "exited with code 1" in caplog.text
-    assert backend._open3d_failure is not None  # not tried again in this process
-    assert field_picture(sphere, x_halves(sphere), FRONT).renderer == backend.SOFTWARE
-
-
-def test_open3d_missing_falls_back_to_software(monkeypatch, caplog):
-    monkeypatch.setenv(RENDERER_ENV, "open3d")
-    monkeypatch.setattr(backend, "_open3d_failure", None)
-    monkeypatch.setattr(backend.importlib.util, "find_spec", lambda name: None)
-    sphere = uv_sphere()
-    with caplog.at_level(logging.WARNING, logger="animsynth.render"):
-        rendered = field_picture(sphere, x_halves(sphere), FRONT)
-    assert rendered.renderer == backend.SOFTWARE and "not installed" in caplog.text
-
-
-def test_stuck_worker_is_stopped_and_replaced_by_software(monkeypatch, tmp_path):
-    monkeypatch.setenv(RENDERER_ENV, "open3d")
-    monkeypatch.setattr(backend, "_open3d_failure", None)
-    monkeypatch.setattr(backend.importlib.util, "find_spec", lambda name: object())
-    sleeper = tmp_path / "sleeper"
-    sleeper.write_text("#!/bin/sh\nexec sleep 30\n")
-    sleeper.chmod(0o755)
-    monkeypatch.setattr(backend.sys, "executable", str(sleeper))
-    monkeypatch.setattr(backend, "WORKER_TIMEOUT", 0.5)
-    monkeypatch.setattr(backend, "WORKER_TIMEOUT_PER_PANEL", 0.0)
-    sphere = uv_sphere()
-    assert field_picture(sphere, x_halves(sphere), FRONT).renderer == backend.SOFTWARE
-    assert "longer than" in backend._open3d_failure
-
-
-def test_unknown_renderer_name_is_an_input_error(monkeypatch):
-    monkeypatch.setenv(RENDERER_ENV, "povray")
-    with pytest.raises(ValueError, match="povray"):
-        backend.requested_renderer()
-
-
-def test_png_names_its_renderer_and_is_written_atomically(tmp_path, software):
+def test_png_names_its_renderer_and_is_written_atomically(tmp_path):
     sphere = uv_sphere()
     rendered = field_picture(sphere, x_halves(sphere), FRONT)
     path = tmp_path / "out" / "heat.png"
     write_png(path, rendered.images[0], rendered.renderer)
     with Image.open(path) as png:
         assert png.size == (160, 120)
-        assert png.text["Renderer"] == backend.SOFTWARE
+        assert png.text["Renderer"] == backend.renderer_name()
     assert [p.name for p in path.parent.iterdir()] == ["heat.png"]  # no temporary left
 
 
-def test_partition_gives_parts_distinct_colours_and_fades_the_unselected(software):
+def test_partition_gives_parts_distinct_colours_and_fades_the_unselected():
     sphere = uv_sphere()
     centroids = face_centroids(sphere.vertices, sphere.faces)
     labels = (centroids[:, 0] > 0).astype(int) + 2 * (centroids[:, 1] > 0)  # four quadrants
@@ -224,7 +156,7 @@ def test_partition_gives_parts_distinct_colours_and_fades_the_unselected(softwar
                for b in unselected_means[i + 1:]) > 8  # three faded parts, three colours
 
 
-def test_partition_flexible_faces_are_grey(software):
+def test_partition_flexible_faces_are_grey():
     sphere = uv_sphere()
     labels = np.where(x_halves(sphere) > 0, -1, 0)  # right half flexible
     image = partition_picture(sphere, labels, view=FRONT).images[0]
@@ -251,7 +183,7 @@ def test_partition_forms_are_all_accepted():
         partition_labels(np.array([0.5, 1.5]), 2)
 
 
-def test_pair_shows_both_meshes_side_by_side_at_one_scale(software):
+def test_pair_shows_both_meshes_side_by_side_at_one_scale():
     small, large = uv_sphere(radius=1.0), uv_sphere(radius=2.0)
     image = pair_picture(small, large, View(200, 150)).images[0]
     assert_picture(image, (150, 2 * 200 + GAP))
@@ -262,7 +194,7 @@ def test_pair_shows_both_meshes_side_by_side_at_one_scale(software):
     assert abs(foreground(each[:, :200]).sum() / foreground(each[:, 200 + GAP:]).sum() - 1) < 0.05
 
 
-def test_filmstrip_has_n_panels_from_first_to_last_frame_with_one_camera(software):
+def test_filmstrip_has_n_panels_from_first_to_last_frame_with_one_camera():
     animation = rolling_ball(k=7)
     image = filmstrip_picture(animation, 4, View(120, 90)).images[0]
     assert_picture(image, (90, 4 * 120 + 3 * GAP))
@@ -276,20 +208,20 @@ def test_filmstrip_has_n_panels_from_first_to_last_frame_with_one_camera(softwar
         assert mask.any() and not mask[:, [0, -1]].any() and not mask[-1].any()
 
 
-def test_filmstrip_grid_leaves_the_last_cells_white(software):
+def test_filmstrip_grid_leaves_the_last_cells_white():
     image = filmstrip_picture(rolling_ball(k=5), 5, View(60, 40), columns=3).images[0]
     assert image.shape == (2 * 40 + GAP, 3 * 60 + 2 * GAP, 3)
     assert (image[40 + GAP:, 2 * (60 + GAP):] == 255).all()
 
 
-def test_gif_has_a_frame_per_animation_frame_and_loops(tmp_path, software):
+def test_gif_has_a_frame_per_animation_frame_and_loops(tmp_path):
     animation = rolling_ball(k=6)
     rendered = animation_pictures(animation, View(80, 60))
     write_movie(tmp_path / "ball.gif", rendered.images, animation.fps, rendered.renderer)
     with Image.open(tmp_path / "ball.gif") as gif:
         assert gif.n_frames == 6 and gif.size == (80, 60)
         assert gif.info["loop"] == 0 and abs(gif.info["duration"] - 1000 / 12) < 10
-        assert b"software" in gif.info["comment"]
+        assert b"RaycastingScene" in gif.info["comment"]
     every_other = animation_pictures(animation, View(80, 60), step=2)
     assert len(every_other.images) == 3
 
@@ -302,7 +234,7 @@ def test_movie_needs_a_known_extension(tmp_path):
 
 @pytest.mark.skipif(importlib.util.find_spec("imageio_ffmpeg") is None,
                     reason="imageio-ffmpeg is not installed")
-def test_mp4_is_written_when_imageio_ffmpeg_is_there(tmp_path, software):
+def test_mp4_is_written_when_imageio_ffmpeg_is_there(tmp_path):
     rendered = animation_pictures(rolling_ball(k=4), View(81, 61))  # odd sizes get padded
     write_movie(tmp_path / "ball.mp4", rendered.images, 12, rendered.renderer)
     assert (tmp_path / "ball.mp4").stat().st_size > 1000
@@ -322,7 +254,7 @@ def test_framing_fits_every_point_and_does_not_depend_on_units():
     np.testing.assert_allclose(project(scaled, animation.frames * 1000)[0], pixels, atol=1e-6)
 
 
-def test_scaled_mesh_gives_the_same_picture(software):
+def test_scaled_mesh_gives_the_same_picture():
     sphere = uv_sphere()
     big = Mesh(sphere.vertices * 1000 + 5000, sphere.faces)
     small_image = field_picture(sphere, x_halves(sphere), FRONT).images[0].astype(int)
@@ -349,7 +281,7 @@ class Halves(Node):
         return {"field": field, "labels": field.astype(np.int64), "selection": field > 0}
 
 
-def test_picture_nodes_run_in_a_graph_and_rerun_from_cache(tmp_path, software):
+def test_picture_nodes_run_in_a_graph_and_rerun_from_cache(tmp_path):
     animation = rolling_ball(k=5)
     write_animation(tmp_path / "ball.npz", animation)
     write_mesh(tmp_path / "big.obj", uv_sphere(radius=2.0))
@@ -380,3 +312,142 @@ def test_picture_nodes_run_in_a_graph_and_rerun_from_cache(tmp_path, software):
         assert gif.n_frames == 5
     again = session.run()
     assert {again.statuses[n] for n in sizes} == {"cached"}
+
+
+# -- the ray-cast renderer on shapes whose picture is known ------------------------------
+
+def unit_cube() -> Mesh:
+    """The cube [-0.5, 0.5]^3, two counter-clockwise triangles a side, seen from outside."""
+    corners = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)])
+    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    faces = [t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))]
+    return Mesh(corners, np.array(faces))
+
+
+def panel_of(mesh: Mesh, view: View, smooth: bool = False) -> np.ndarray:
+    camera = view.camera(mesh.vertices)
+    return backend.render_panel(Panel(mesh.vertices, mesh.faces, camera, face_colors=CLAY,
+                                      smooth=smooth)), camera
+
+
+def pixel_centres(shape: tuple[int, int]) -> np.ndarray:
+    ys, xs = np.mgrid[0:shape[0], 0:shape[1]]
+    return np.stack([xs + 0.5, ys + 0.5], axis=-1)
+
+
+def test_a_cube_seen_from_the_front_is_the_square_its_front_corners_project_to():
+    cube = unit_cube()
+    image, camera = panel_of(cube, View(200, 150, azimuth=0.0, elevation=0.0))
+    front = cube.vertices[cube.vertices[:, 2] > 0]
+    square, _ = project(camera, front)
+    low, high = square.min(axis=0), square.max(axis=0)
+    centres = pixel_centres(image.shape[:2])
+    inside = np.all((centres > low + 1) & (centres < high - 1), axis=-1)
+    outside = np.any((centres < low - 1) | (centres > high + 1), axis=-1)
+    assert foreground(image)[inside].all() and not foreground(image)[outside].any()
+    # Lit head-on, the middle of the face has the face's own colour.
+    middle = image[int((low[1] + high[1]) / 2), int((low[0] + high[0]) / 2)]
+    np.testing.assert_allclose(middle, CLAY * 255, atol=2)
+
+
+def test_each_face_of_a_cube_is_as_bright_as_the_headlight_makes_it():
+    cube = unit_cube()
+    image, camera = panel_of(cube, View(300, 240, azimuth=30.0, elevation=20.0))
+    for normal in ([0, 0, 1], [1, 0, 0], [0, 1, 0]):  # front, right, top: all three in view
+        centre = 0.5 * np.array(normal, float)
+        (x, y), _ = project(camera, centre)
+        facing = abs(np.dot(normal, camera.eye - centre)) / np.linalg.norm(camera.eye - centre)
+        expected = CLAY * 255 * (AMBIENT + (1 - AMBIENT) * facing)
+        np.testing.assert_allclose(image[int(y), int(x)], expected, atol=4)
+
+
+def test_a_sphere_has_a_round_outline_and_darkens_towards_it():
+    sphere = uv_sphere(48, 96)
+    image, camera = panel_of(sphere, View(200, 200, azimuth=0.0, elevation=0.0), smooth=True)
+    distance = np.linalg.norm(camera.eye)
+    focal = 0.5 * camera.height / np.tan(np.radians(camera.fov) / 2)
+    radius = focal * np.tan(np.arcsin(1.0 / distance))  # the outline's radius, in pixels
+    (centre,), _ = project(camera, np.zeros((1, 3)))
+    apart = np.linalg.norm(pixel_centres(image.shape[:2]) - centre, axis=-1)
+    assert foreground(image)[apart < radius - 1.5].all()
+    assert not foreground(image)[apart > radius + 1].any()
+    grey = image.astype(float).mean(axis=2)
+    middle = grey[apart < 0.1 * radius].mean()
+    rim = grey[(apart > 0.93 * radius) & (apart < 0.97 * radius)].mean()
+    assert middle == pytest.approx(CLAY.mean() * 255, abs=2) and rim < 0.8 * middle
+
+
+def test_edges_are_antialiased_and_interiors_are_not_resampled():
+    cube = unit_cube()
+    image, _ = panel_of(cube, View(200, 150, azimuth=20.0, elevation=10.0))
+    grey = image.astype(float).mean(axis=2)
+    between = (grey > 0.5 * CLAY.mean() * 255) & (grey < 250) & (image.min(axis=2) > 200)
+    assert between.sum() > 20  # silhouette pixels take a share of background and cube
+
+
+def test_hits_are_exact_in_any_units():
+    sphere = uv_sphere()
+    small = field_picture(sphere, x_halves(sphere), FRONT).images[0].astype(int)
+    for scale, offset in ((1e-6, 0.0), (1e6, 3e7)):
+        moved = Mesh(sphere.vertices * scale + offset, sphere.faces)
+        other = field_picture(moved, x_halves(sphere), FRONT).images[0].astype(int)
+        assert np.abs(small - other).max() <= 2
+
+
+def test_ambient_occlusion_darkens_a_face_beside_a_wall_only():
+    # A floor square with a wall standing on its left half: the floor near the wall darkens.
+    n = 20
+    xs, zs = np.meshgrid(np.linspace(-1, 1, n + 1), np.linspace(-1, 1, n + 1), indexing="ij")
+    grid = np.column_stack([xs.ravel(), np.zeros(xs.size), zs.ravel()])
+    quads = [(i * (n + 1) + j, i * (n + 1) + j + 1, (i + 1) * (n + 1) + j + 1, (i + 1) * (n + 1) + j)
+             for i in range(n) for j in range(n)]
+    faces = [t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))]
+    wall = np.array([[-1, 0, 0], [-1, 1, 0], [-1, 1, 1], [-1, 0, 1]], float) + [0.02, 0, 0]
+    vertices = np.vstack([grid, wall])
+    w = len(grid)
+    faces = np.vstack([faces, [[w, w + 1, w + 2], [w, w + 2, w + 3]]])
+    from animsynth.nodes.mesh import vertex_normals
+    from animsynth.nodes.render.raycast import Scene
+    from animsynth.nodes.render.shading import ambient_occlusion
+
+    seen = ambient_occlusion(Scene(vertices, faces), vertices, vertex_normals(vertices, faces))
+    near_wall = (np.abs(grid[:, 0] + 0.9) < 0.06) & (grid[:, 2] > 0.2) & (grid[:, 2] < 0.8)
+    far_away = grid[:, 0] > 0.5
+    assert seen[:w][near_wall].max() < 0.9 and (seen[:w][far_away] == 1).all()
+
+
+# -- what makes pictures readable -------------------------------------------------------
+
+def test_a_large_heat_map_has_a_colour_bar_from_low_to_high():
+    sphere = uv_sphere()
+    image = field_picture(sphere, x_halves(sphere), View(400, 300), low=2.0, high=7.0).images[0]
+    assert image.shape == (300, 400, 3)
+    strip = image[:, -BAR_STRIP:].astype(int)
+    column = strip[26:-12, 14]  # down the middle of the bar: red at the top, blue at the bottom
+    np.testing.assert_allclose(column[0], blue_to_red(np.array([1.0]))[0] * 255, atol=12)
+    np.testing.assert_allclose(column[-1], blue_to_red(np.array([0.0]))[0] * 255, atol=12)
+    assert (strip[:, 30:] < 160).any()  # the tick values are written beside it
+    assert not foreground(image[:, -BAR_STRIP - 4:-BAR_STRIP]).any()  # no mesh under the bar
+
+
+def test_a_large_partition_picture_lists_its_parts_in_their_colours():
+    sphere = uv_sphere()
+    centroids = face_centroids(sphere.vertices, sphere.faces)
+    labels = np.where(centroids[:, 0] > 0.3, 0, np.where(centroids[:, 1] > 0, 1, -1))
+    image = partition_picture(sphere, labels, view=View(400, 300)).images[0]
+    assert image.shape == (300, 400, 3)
+    swatches = image[:, -LEGEND_STRIP:][8 + np.arange(3) * LINE + 5, 11].astype(int)
+    colours = np.round(partition_colors(labels) * 255)
+    largest = 0 if (labels == 0).sum() > (labels == 1).sum() else 1
+    # Largest part first, then the other, then the flexible faces in grey.
+    np.testing.assert_array_equal(swatches[0], colours[labels == largest][0])
+    np.testing.assert_array_equal(swatches[1], colours[labels == 1 - largest][0])
+    np.testing.assert_array_equal(swatches[2], np.round(FLEXIBLE_GREY * 255))
+
+
+def test_a_large_pair_picture_names_its_halves():
+    small, large = uv_sphere(radius=1.0), uv_sphere(radius=2.0)
+    plain = pair_picture(small, large, View(200, 150)).images[0]
+    named = pair_picture(small, large, View(300, 240)).images[0]
+    assert (plain[:12, :60] == 255).all()
+    assert (named[:16, :100] < 150).any() and (named[:16, 306:406] < 150).any()

@@ -5,12 +5,12 @@ Importing this package registers the picture nodes (``render_field``,
 ``render_animation``). The pieces, each a module:
 
 - ``camera``: automatic framing of the points from azimuth and elevation;
-- ``shading``: face colours (heat map, partition palette) and the headlight,
-  baked into per-corner colours so both renderers draw the same picture;
-- ``backend``: ``raster``, a numpy z-buffer (the default), or open3d's
-  offscreen renderer in a worker process (``worker``) with a fall back to
-  ``raster`` when open3d is missing, fails or stalls;
-  ``ANIMSYNTH_RENDERER=software|open3d`` chooses;
+- ``raycast``: open3d's RaycastingScene (Embree, CPU) in float32 about the
+  mesh, with hit distances and barycentrics mapped back to its units;
+- ``shading``: face colours (heat map, partition palette), the headlight and
+  ambient occlusion;
+- ``backend``: the renderer: a ray per pixel, shaded in numpy, more rays at edges;
+- ``legend``: colour bars, legends and captions drawn with PIL;
 - ``pictures``: the picture kernels and the PNG/GIF/MP4 writers;
 - ``nodes``: the engine nodes around them.
 
@@ -22,7 +22,7 @@ Examples
 """
 
 from animsynth.nodes.render import nodes  # noqa: F401  (registers the node types)
-from animsynth.nodes.render.backend import RENDERER_ENV, Panel, Rendered, render_panels
+from animsynth.nodes.render.backend import Panel, Rendered, render_panels
 from animsynth.nodes.render.camera import Camera, frame_points, view_direction
 from animsynth.nodes.render.pictures import (
     View,
@@ -37,7 +37,7 @@ from animsynth.nodes.render.pictures import (
 )
 
 __all__ = [
-    "RENDERER_ENV", "Panel", "Rendered", "render_panels", "Camera", "frame_points",
+    "Panel", "Rendered", "render_panels", "Camera", "frame_points",
     "view_direction", "View", "animation_pictures", "field_picture", "filmstrip_picture",
     "pair_picture", "partition_picture", "write_gif", "write_movie", "write_png",
 ]

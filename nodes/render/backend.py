@@ -1,58 +1,51 @@
-"""Choosing a renderer: the numpy rasterizer, or open3d in a worker process.
+"""The renderer: every pixel ray cast through open3d's RaycastingScene, shaded in numpy.
 
-A picture is a list of :class:`Panel` (a mesh, its corner colours and a
-camera) rendered to images of one size. Both renderers get colours already
-shaded, so their pictures agree up to edge antialiasing.
+A picture is a list of :class:`Panel` (a mesh, its colours and a camera)
+rendered to images of one size. For each panel:
 
-The environment variable ``ANIMSYNTH_RENDERER`` picks the renderer:
+1. the rays of the pixels inside the mesh's screen box (the rest is
+   background) are cast through a :class:`~animsynth.nodes.render.raycast.Scene`
+   (Embree; one scene per panel, since open3d cannot move the vertices of
+   a scene it has built);
+2. every hit is shaded from its face id and barycentric coordinates: the
+   colour of the face, or the vertex colours interpolated; the normal
+   interpolated from the vertex normals (smooth) or the face's (flat); the
+   headlight and per-vertex ambient occlusion of ``shading``;
+3. antialiasing where it shows: pixels whose colour differs from a
+   neighbour's by more than :data:`EDGE_CONTRAST` (silhouettes, creases,
+   colour boundaries) cast four more rays on a rotated grid and take the
+   mean of the five. Smooth interiors, most of a picture, cost one ray.
 
-- ``software`` (the default): :func:`animsynth.nodes.render.raster.rasterize`,
-  a numpy z-buffer; 0.4 s for an 800x600 picture of the 17k-face horse here.
-- ``open3d``: open3d's offscreen renderer (Filament on Vulkan). A missing
-  driver can abort the whole process rather than raise, so it runs in a
-  child process (``python -m animsynth.nodes.render.worker JOB.npz OUT.npz``)
-  that gets every panel in one file and returns every image in another. If
-  the child fails, dies or outlives its time limit, the panels are rendered
-  in software instead, the reason is logged, and open3d is not tried again
-  in this process (a broken driver stays broken).
-
-Why software is the default: on CPU-only machines open3d draws with Mesa's
-llvmpipe, and there (open3d-cpu 0.20, Mesa 22.3) it costs 1.5 s to start and
-0.05 to 0.15 s a panel when it works, but it spins for 15 to 120 s of CPU on
-some meshes, among them every procedural creature of the demo and small UV
-spheres, while the same pictures take well under a second in software.
+The old numpy z-buffer and the open3d Filament worker are gone: ray casting
+is exact at silhouettes, shades per pixel rather than per corner, and draws
+the 6,000-face monster in a few milliseconds a frame, where the z-buffer took
+0.18 s and Filament on llvmpipe stalled for tens of seconds on some meshes.
 """
 
 from __future__ import annotations
 
-import importlib.util
-import logging
-import os
-import subprocess
-import sys
-import tempfile
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from animsynth.nodes.errors import InvalidInput
-from animsynth.nodes.render.camera import Camera
-from animsynth.nodes.render.raster import rasterize
+from animsynth.nodes.mesh import face_normals, vertex_normals
+from animsynth.nodes.render.camera import Camera, camera_basis, project
+from animsynth.nodes.render.raycast import Scene, open3d_module
+from animsynth.nodes.render.shading import ambient_occlusion, headlight
 
-RENDERER_ENV = "ANIMSYNTH_RENDERER"
-RENDERERS = ("software", "open3d")
-SOFTWARE = "software (numpy z-buffer)"
-# Starting open3d costs ~1.5 s and a panel ~0.15 s at most here; a child far past that is stuck.
-WORKER_TIMEOUT = 10.0
-WORKER_TIMEOUT_PER_PANEL = 0.5
+BACKGROUND = np.array([1.0, 1.0, 1.0], dtype=np.float32)
+TILE = 8  # pixels a side of the tiles that decide where rays are cast
+# Colour difference to a neighbour (0-1 per channel) past which a pixel is antialiased.
+EDGE_CONTRAST = 0.06
+# Sub-pixel offsets of the extra rays at edges: a rotated grid, which resolves near-
+# horizontal and near-vertical edges into four levels each.
+SUBSAMPLES = np.array([[-0.125, -0.375], [0.375, -0.125], [0.125, 0.375], [-0.375, 0.125]])
+OCCLUSION_STRENGTH = 0.45  # brightness lost where every ambient ray is blocked
 
-log = logging.getLogger("animsynth.render")
-_open3d_failure: str | None = None  # why open3d failed in this process, once it has
 
-
-class RendererUnavailable(RuntimeError):
-    """open3d cannot render here: the worker failed, died or timed out."""
+def renderer_name() -> str:
+    """What draws the pictures, as the files record it."""
+    return f"open3d {open3d_module().__version__} RaycastingScene (Embree, CPU)"
 
 
 @dataclass(frozen=True)
@@ -63,14 +56,20 @@ class Panel:
     ----------
     positions : (n, 3) float array
     faces : (m, 3) int array
-    corner_colors : (m, 3, 3) uint8 array, shaded RGB of every face corner
     camera : Camera
+    face_colors : (m, 3) or (3,) float array in [0, 1], RGB; or None with vertex_colors
+    vertex_colors : (n, 3) float array in [0, 1], interpolated over faces; or None
+    smooth : bool, normals interpolated from the vertices (True) or per face
+    occlusion : bool, darken creases by ambient occlusion
     """
 
     positions: np.ndarray
     faces: np.ndarray
-    corner_colors: np.ndarray
     camera: Camera
+    face_colors: np.ndarray | None = None
+    vertex_colors: np.ndarray | None = None
+    smooth: bool = True
+    occlusion: bool = True
 
 
 @dataclass(frozen=True)
@@ -80,23 +79,15 @@ class Rendered:
     Attributes
     ----------
     images : list of (height, width, 3) uint8 arrays
-    renderer : str, e.g. "open3d 0.19.0 offscreen (llvmpipe)" or "software (numpy z-buffer)"
+    renderer : str, e.g. "open3d 0.20.0 RaycastingScene (Embree, CPU)"
     """
 
     images: list
     renderer: str
 
 
-def requested_renderer() -> str:
-    """The renderer ``ANIMSYNTH_RENDERER`` asks for, "software" when unset."""
-    choice = os.environ.get(RENDERER_ENV, "").strip().lower() or "software"
-    if choice not in RENDERERS:
-        raise InvalidInput(f"{RENDERER_ENV}={choice!r} is not one of {list(RENDERERS)}")
-    return choice
-
-
 def render_panels(panels: list[Panel]) -> Rendered:
-    """Render panels with the renderer the environment asks for, falling back to software.
+    """Render panels by ray casting.
 
     Parameters
     ----------
@@ -108,78 +99,205 @@ def render_panels(panels: list[Panel]) -> Rendered:
     """
     if len({(p.camera.width, p.camera.height) for p in panels}) != 1:
         raise ValueError("all panels of one render must have the same size")
-    if requested_renderer() == "open3d":
-        try:
-            return render_open3d(panels)
-        except RendererUnavailable as error:
-            log.warning("open3d cannot render here, using the software renderer: %s", error)
-    return render_software(panels)
+    return Rendered([render_panel(panel) for panel in panels], renderer_name())
 
 
-def render_software(panels: list[Panel]) -> Rendered:
-    """Render panels with the numpy rasterizer."""
-    images = [rasterize(p.positions, p.faces, p.corner_colors, p.camera) for p in panels]
-    return Rendered(images, SOFTWARE)
+def pixel_rays(camera: Camera, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Unit directions of the rays from the eye through picture positions.
 
+    Parameters
+    ----------
+    camera : Camera
+    x, y : (p,) float arrays, picture positions in pixels (centres at half-integers,
+        y downwards, as :func:`camera.project`)
 
-def render_open3d(panels: list[Panel]) -> Rendered:
-    """Render panels with open3d in a worker process.
-
-    Raises
-    ------
-    RendererUnavailable
-        the worker failed, died or timed out; also for every later call in this process.
+    Returns
+    -------
+    (p, 3) float32 array
     """
-    global _open3d_failure
-    if _open3d_failure is None and importlib.util.find_spec("open3d") is None:
-        _open3d_failure = "open3d is not installed (pip install open3d-cpu)"
-    if _open3d_failure is not None:
-        raise RendererUnavailable(_open3d_failure)
-    with tempfile.TemporaryDirectory(prefix="animsynth-render-") as folder:
-        job, out = Path(folder, "job.npz"), Path(folder, "images.npz")
-        write_job(job, panels)
-        try:
-            images, renderer = _run_worker(job, out, len(panels))
-        except RendererUnavailable as error:
-            _open3d_failure = str(error)
-            raise
-    return Rendered(list(images), renderer)
+    right, up, back = camera_basis(camera.eye, camera.center, camera.up)
+    focal = 0.5 * camera.height / np.tan(np.radians(camera.fov) / 2)
+    a = ((x - 0.5 * camera.width) / focal).astype(np.float32)
+    b = ((0.5 * camera.height - y) / focal).astype(np.float32)
+    directions = (a[:, None] * right.astype(np.float32) + b[:, None] * up.astype(np.float32)
+                  - back.astype(np.float32))
+    directions /= np.sqrt(a * a + b * b + 1)[:, None]  # right, up and back are orthonormal
+    return directions
 
 
-def _run_worker(job: Path, out: Path, n_panels: int) -> tuple[np.ndarray, str]:
-    command = [sys.executable, "-m", "animsynth.nodes.render.worker", str(job), str(out)]
-    timeout = WORKER_TIMEOUT + WORKER_TIMEOUT_PER_PANEL * n_panels
-    try:
-        done = subprocess.run(command, capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired:
-        raise RendererUnavailable(f"the open3d worker took longer than {timeout:.0f} s") from None
-    if done.returncode != 0 or not out.exists():
-        last = (done.stderr or done.stdout).strip().splitlines()[-3:]
-        raise RendererUnavailable(f"the open3d worker exited with code {done.returncode}: "
-                                  + " | ".join(last))
-    with np.load(out) as result:
-        return result["images"], str(result["renderer"])
+def covered_pixels(camera: Camera, positions: np.ndarray, faces: np.ndarray,
+                   tile: int = TILE) -> np.ndarray:
+    """Flat indices of the pixels that faces may cover: the tiles their boxes touch.
 
+    Rays elsewhere would all miss; on a picture that frames a whole animation
+    a frame's mesh covers a third of it or less. Each face's screen box, one
+    pixel larger (for the sub-pixel rays at edges), is cut into
+    ``tile``-pixel tiles by expanding the boxes with ``np.repeat``.
 
-def write_job(path: Path, panels: list[Panel]) -> None:
-    """Write panels to the worker's input file.
+    Parameters
+    ----------
+    camera : Camera
+    positions : (n, 3) float array
+    faces : (m, 3) int array, in front of the camera
+    tile : int, tile size in pixels
 
-    Keys: ``size`` (2,) width and height; ``cameras`` (p, 12) (see
-    ``Camera.to_array``); per panel i ``positions_i`` (n, 3) float64,
-    ``colors_i`` (m, 3, 3) uint8, ``faces_j`` with ``face_set[i] = j``: panels
-    of one animation share their faces, which are stored once.
+    Returns
+    -------
+    (p,) int64 array of y * width + x, each pixel once, tile by tile
     """
-    arrays: dict[str, np.ndarray] = {
-        "size": np.array([panels[0].camera.width, panels[0].camera.height]),
-        "cameras": np.stack([p.camera.to_array() for p in panels]),
-    }
-    face_sets: dict[int, int] = {}
-    face_set = []
-    for i, panel in enumerate(panels):
-        j = face_sets.setdefault(id(panel.faces), len(face_sets))
-        arrays[f"faces_{j}"] = panel.faces
-        face_set.append(j)
-        arrays[f"positions_{i}"] = panel.positions
-        arrays[f"colors_{i}"] = panel.corner_colors
-    arrays["face_set"] = np.array(face_set)
-    np.savez(path, **arrays)
+    width, height = camera.width, camera.height
+    pixels, depth = project(camera, positions)
+    corners = pixels[faces]
+    in_front = np.all(depth[faces] > 0, axis=1)
+    corners = corners[in_front]
+    columns, rows = -(-width // tile), -(-height // tile)
+    low = np.floor((corners.min(axis=1) - 1) / tile).astype(np.int64)
+    high = np.floor((corners.max(axis=1) + 1) / tile).astype(np.int64)
+    low = np.maximum(low, 0)
+    high = np.minimum(high, [columns - 1, rows - 1])
+    size = high - low + 1
+    keep = np.all(size > 0, axis=1)
+    low, size = low[keep], size[keep]
+    counts = size[:, 0] * size[:, 1]
+    owner = np.repeat(np.arange(len(counts)), counts)
+    local = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    tx = low[owner, 0] + local % size[owner, 0]
+    ty = low[owner, 1] + local // size[owner, 0]
+    marked = np.zeros(rows * columns, dtype=bool)
+    marked[ty * columns + tx] = True
+    ty, tx = np.divmod(np.flatnonzero(marked), columns)
+    offsets = np.arange(tile)
+    x = (tx[:, None, None] * tile + offsets[None, None, :])  # (t, 1, tile)
+    y = (ty[:, None, None] * tile + offsets[None, :, None])  # (t, tile, 1)
+    x, y = np.broadcast_arrays(x, y)
+    inside = (x < width) & (y < height)
+    return (y * width + x)[inside]
+
+
+class Surface:
+    """What shading a panel's hits needs, computed once per panel (float32: 8-bit output).
+
+    Parameters
+    ----------
+    panel : Panel
+    scene : Scene of its mesh
+    """
+
+    def __init__(self, panel: Panel, scene: Scene) -> None:
+        self.panel = panel
+        self.scene = scene
+        positions, faces = np.asarray(panel.positions, np.float64), np.asarray(panel.faces)
+        self.faces = faces
+        normals = vertex_normals(positions, faces)
+        self.vertex_normals = normals.astype(np.float32)
+        self.face_normals = face_normals(positions, faces).astype(np.float32)
+        if panel.occlusion:
+            seen = ambient_occlusion(scene, positions, normals)
+            self.vertex_light = (1 - OCCLUSION_STRENGTH * (1 - seen)).astype(np.float32)
+        else:
+            self.vertex_light = None
+        if panel.vertex_colors is None:
+            self.face_colors = np.broadcast_to(np.asarray(panel.face_colors, np.float32),
+                                               (len(faces), 3))
+            self.vertex_colors = None
+        else:
+            self.vertex_colors = np.asarray(panel.vertex_colors, np.float32)
+
+    def shade(self, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Colour seen along rays from the eye.
+
+        Parameters
+        ----------
+        directions : (p, 3) float32 array, unit
+
+        Returns
+        -------
+        colour : (p, 3) float32 array in [0, 1], BACKGROUND where a ray misses
+        hit : (p,) bool array
+        """
+        hits = self.scene.cast(self.panel.camera.eye, directions, unit=True)
+        colour = np.empty(directions.shape, dtype=np.float32)
+        colour[:] = BACKGROUND
+        hit = hits.hit
+        face, uv = hits.face[hit], hits.uv[hit]
+        corners = self.faces[face]  # (h, 3)
+        weights = np.empty((len(face), 3), dtype=np.float32)
+        weights[:, 1:] = uv
+        weights[:, 0] = 1 - uv[:, 0] - uv[:, 1]
+
+        def interpolate(values: np.ndarray) -> np.ndarray:
+            # Barycentric mix of per-vertex values (n, ...) at the hits, corner by corner.
+            w = weights.reshape(len(face), 3, *([1] * (values.ndim - 1)))
+            return (w[:, 0] * values[corners[:, 0]] + w[:, 1] * values[corners[:, 1]]
+                    + w[:, 2] * values[corners[:, 2]])
+
+        normals = interpolate(self.vertex_normals) if self.panel.smooth else self.face_normals[face]
+        light = headlight(normals, directions[hit])
+        if self.vertex_light is not None:
+            light *= interpolate(self.vertex_light)
+        base = self.face_colors[face] if self.vertex_colors is None else interpolate(
+            self.vertex_colors)
+        colour[hit] = np.minimum(base * light[:, None], 1.0)
+        return colour, hit
+
+
+def render_panel(panel: Panel) -> np.ndarray:
+    """Picture of one panel on a white background.
+
+    Parameters
+    ----------
+    panel : Panel
+
+    Returns
+    -------
+    (camera.height, camera.width, 3) uint8 array
+    """
+    camera = panel.camera
+    width, height = camera.width, camera.height
+    image = np.empty((height * width, 3), dtype=np.float32)
+    image[:] = BACKGROUND
+    faces = np.asarray(panel.faces)
+    positions = np.asarray(panel.positions, np.float64)
+    pixels = covered_pixels(camera, positions, faces) if len(faces) else np.zeros(0, np.int64)
+    if len(pixels) == 0:
+        return _to_bytes(image.reshape(height, width, 3))
+    surface = Surface(panel, Scene(positions, faces))
+    ys, xs = np.divmod(pixels, width)
+    image[pixels], _ = surface.shade(pixel_rays(camera, xs + 0.5, ys + 0.5))
+    image = image.reshape(height, width, 3)
+    # Antialias only inside the covered rows and columns: elsewhere all is background.
+    x0, x1, y0, y1 = xs.min(), xs.max() + 1, ys.min(), ys.max() + 1
+    box = image[y0:y1, x0:x1]
+    rows, columns = np.nonzero(edge_pixels(box))
+    if len(rows):
+        x = (np.add.outer(columns + x0 + 0.5, SUBSAMPLES[:, 0])).ravel()
+        y = (np.add.outer(rows + y0 + 0.5, SUBSAMPLES[:, 1])).ravel()
+        extra, _ = surface.shade(pixel_rays(camera, x, y))
+        samples = extra.reshape(len(rows), len(SUBSAMPLES), 3).sum(axis=1)
+        box[rows, columns] = (box[rows, columns] + samples) / (len(SUBSAMPLES) + 1)
+    return _to_bytes(image)
+
+
+def edge_pixels(colour: np.ndarray) -> np.ndarray:
+    """Pixels whose colour differs from a 4-neighbour's by more than EDGE_CONTRAST.
+
+    Parameters
+    ----------
+    colour : (h, w, 3) float array
+
+    Returns
+    -------
+    (h, w) bool array; both pixels of a contrasting pair are marked
+    """
+    edge = np.zeros(colour.shape[:2], dtype=bool)
+    across, down = (np.abs(np.diff(colour, axis=axis)) > EDGE_CONTRAST for axis in (1, 0))
+    across, down = (d[..., 0] | d[..., 1] | d[..., 2] for d in (across, down))
+    edge[:, 1:] |= across
+    edge[:, :-1] |= across
+    edge[1:] |= down
+    edge[:-1] |= down
+    return edge
+
+
+def _to_bytes(image: np.ndarray) -> np.ndarray:
+    return np.round(np.clip(image, 0.0, 1.0) * 255).astype(np.uint8)

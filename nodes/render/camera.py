@@ -3,11 +3,10 @@
 The camera looks at the points from a direction given by azimuth and
 elevation around the world's up axis, centred on them and just far enough
 away that every point (every frame's, for an animation) falls inside the
-picture, so the whole bounding box of the motion is in view. Both
-renderers use the same camera (open3d through ``set_projection`` and
-``look_at``, the software rasterizer through :func:`project`), so they
-produce the same framing. Everything scales with the points: a mesh in
-millimetres is framed exactly like the same mesh in metres.
+picture, so the whole bounding box of the motion is in view. The
+renderer casts its rays through the pixels as :func:`project` maps points
+to them, so framing and picture agree. Everything scales with the points:
+a mesh in millimetres is framed exactly like the same mesh in metres.
 """
 
 from __future__ import annotations
@@ -45,7 +44,7 @@ class Camera:
     height: int
 
     def to_array(self) -> np.ndarray:
-        """(12,) float64: eye, center, up, fov, near, far (the worker's wire format)."""
+        """(12,) float64: eye, center, up, fov, near, far."""
         return np.concatenate([self.eye, self.center, self.up, [self.fov, self.near, self.far]])
 
 

@@ -10,7 +10,7 @@ engine.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -21,11 +21,19 @@ from animsynth.nodes.indicator import blue_to_red
 from animsynth.nodes.mesh import Animation, Mesh, check_mesh
 from animsynth.nodes.render.backend import Panel, Rendered, render_panels
 from animsynth.nodes.render.camera import UP_AXES, Camera, frame_points
-from animsynth.nodes.render.shading import CLAY, PAIR_COLORS, partition_colors, shade_corners
+from animsynth.nodes.render.legend import (
+    BAR_STRIP,
+    LEGEND_STRIP,
+    caption,
+    colour_bar,
+    decorated,
+    legend,
+)
+from animsynth.nodes.render.shading import CLAY, FLEXIBLE_GREY, PAIR_COLORS, partition_colors
 
 GAP = 6  # pixels between tiled panels
 GAP_COLOR = 228  # light grey: panels stay countable without drawing attention
-LABEL_COLOR = (90, 90, 90)
+PAIR_LABELS = ("source (warped)", "target")
 
 
 @dataclass(frozen=True)
@@ -77,8 +85,7 @@ def mesh_panel(
     -------
     Panel
     """
-    return Panel(positions, faces, shade_corners(positions, faces, face_colors, camera.eye, smooth),
-                 camera)
+    return Panel(positions, faces, camera, face_colors=face_colors, smooth=smooth)
 
 
 def field_picture(
@@ -95,7 +102,8 @@ def field_picture(
 
     Returns
     -------
-    Rendered, one image (view.height, view.width, 3)
+    Rendered, one image (view.height, view.width, 3); from DECORATED up, the
+    mesh in a narrower panel and a colour bar on the right.
     """
     check_mesh(mesh.vertices, mesh.faces)
     field = np.asarray(field, dtype=np.float64)
@@ -107,8 +115,14 @@ def field_picture(
     if not high > low:
         raise InvalidInput(f"colour range [{low}, {high}] is empty: 'high' must exceed 'low'")
     colors = blue_to_red((field - low) / (high - low))
-    camera = view.camera(mesh.vertices)
-    return render_panels([mesh_panel(mesh.vertices, mesh.faces, colors, camera, view.smooth)])
+    if not decorated(view.width, view.height):
+        camera = view.camera(mesh.vertices)
+        return render_panels([mesh_panel(mesh.vertices, mesh.faces, colors, camera, view.smooth)])
+    narrow = replace(view, width=view.width - BAR_STRIP)
+    rendered = render_panels([mesh_panel(mesh.vertices, mesh.faces, colors,
+                                         narrow.camera(mesh.vertices), view.smooth)])
+    bar = colour_bar(view.height, low, high, blue_to_red)
+    return Rendered([np.concatenate([rendered.images[0], bar], axis=1)], rendered.renderer)
 
 
 def partition_picture(
@@ -127,7 +141,8 @@ def partition_picture(
 
     Returns
     -------
-    Rendered, one image (view.height, view.width, 3)
+    Rendered, one image (view.height, view.width, 3); from DECORATED up, the
+    mesh in a narrower panel and a legend of the parts on the right.
     """
     check_mesh(mesh.vertices, mesh.faces)
     for name, values in (("labels", labels), ("stiff", stiff), ("selection", selected)):
@@ -135,12 +150,49 @@ def partition_picture(
             raise InvalidInput(f"partition {name} have shape {np.shape(values)}, expected "
                                f"({mesh.n_faces},): one per face of the mesh")
     colors = partition_colors(labels, stiff, selected)
-    camera = view.camera(mesh.vertices)
-    return render_panels([mesh_panel(mesh.vertices, mesh.faces, colors, camera, view.smooth)])
+    if not decorated(view.width, view.height):
+        camera = view.camera(mesh.vertices)
+        return render_panels([mesh_panel(mesh.vertices, mesh.faces, colors, camera, view.smooth)])
+    narrow = replace(view, width=view.width - LEGEND_STRIP)
+    rendered = render_panels([mesh_panel(mesh.vertices, mesh.faces, colors,
+                                         narrow.camera(mesh.vertices), view.smooth)])
+    entries = partition_entries(np.asarray(labels), colors, stiff, selected)
+    strip = legend(view.height, entries)
+    return Rendered([np.concatenate([rendered.images[0], strip], axis=1)], rendered.renderer)
+
+
+def partition_entries(labels: np.ndarray, colors: np.ndarray, stiff: np.ndarray | None,
+                      selected: np.ndarray | None) -> list[tuple[np.ndarray, str]]:
+    """Legend lines of a partition picture: stiff parts, largest first, then flexible faces.
+
+    Parameters
+    ----------
+    labels : (m,) int array, part per face, negative for flexible faces
+    colors : (m, 3) float array, each face's colour as drawn (``partition_colors``)
+    stiff, selected : (m,) bool arrays or None, as for :func:`partition_picture`
+
+    Returns
+    -------
+    list of (rgb (3,), text); a part most of whose faces are selected is marked "*".
+    """
+    flexible = labels < 0 if stiff is None else (labels < 0) | ~np.asarray(stiff, dtype=bool)
+    parts, first, counts = np.unique(labels[~flexible], return_index=True, return_counts=True)
+    faces = np.flatnonzero(~flexible)[first]
+    chosen = (np.zeros(len(labels), bool) if selected is None
+              else np.asarray(selected, dtype=bool))
+    share = np.bincount(np.searchsorted(parts, labels[~flexible]), weights=chosen[~flexible],
+                        minlength=len(parts)) / np.maximum(counts, 1)
+    entries = [(colors[f], f"part {p}: {c} faces" + (" *" if s > 0.5 else ""))
+               for p, f, c, s in sorted(zip(parts, faces, counts, share), key=lambda e: -e[2])]
+    if flexible.any():
+        entries.append((FLEXIBLE_GREY, f"flexible: {int(flexible.sum())}"))
+    if selected is not None:
+        entries.append((np.ones(3), "* selected"))
+    return entries
 
 
 def pair_picture(left: Mesh, right: Mesh, view: View = View(), shared_camera: bool = True,
-                 ) -> Rendered:
+                 labels: tuple[str, str] = PAIR_LABELS) -> Rendered:
     """Two meshes side by side, e.g. the warped source and the target (the paper's Fig. 2).
 
     Parameters
@@ -149,6 +201,8 @@ def pair_picture(left: Mesh, right: Mesh, view: View = View(), shared_camera: bo
     view : View, of each half
     shared_camera : bool; True frames both meshes with one camera so that their
         sizes and positions compare, False frames each mesh on its own
+
+    labels : two str, captions of the halves (drawn from DECORATED up)
 
     Returns
     -------
@@ -165,7 +219,10 @@ def pair_picture(left: Mesh, right: Mesh, view: View = View(), shared_camera: bo
     panels = [mesh_panel(mesh.vertices, mesh.faces, color, camera, view.smooth)
               for mesh, color, camera in zip(meshes, PAIR_COLORS, cameras)]
     rendered = render_panels(panels)
-    return Rendered([tile(rendered.images, columns=2)], rendered.renderer)
+    images = rendered.images
+    if decorated(view.width, view.height):
+        images = [caption(image, text) for image, text in zip(images, labels)]
+    return Rendered([tile(images, columns=2)], rendered.renderer)
 
 
 def frame_indices(n_frames: int, count: int) -> np.ndarray:
@@ -218,7 +275,7 @@ def filmstrip_picture(animation: Animation, count: int = 8, view: View = View(),
     """
     indices = frame_indices(animation.n_frames, count)
     rendered = render_panels(animation_panels(animation, indices, view))
-    labelled = [label(image, f"frame {i}") for image, i in zip(rendered.images, indices)]
+    labelled = [caption(image, f"frame {i}") for image, i in zip(rendered.images, indices)]
     return Rendered([tile(labelled, columns or len(labelled))], rendered.renderer)
 
 
@@ -257,26 +314,6 @@ def tile(images: list[np.ndarray], columns: int) -> np.ndarray:
         block = grid[r * (h + GAP):r * (h + GAP) + h, c * (w + GAP):c * (w + GAP) + w]
         block[:] = images[cell] if cell < len(images) else 255
     return grid
-
-
-def label(image: np.ndarray, text: str) -> np.ndarray:
-    """A copy of ``image`` with a small caption in its top-left corner.
-
-    Parameters
-    ----------
-    image : (h, w, 3) uint8 array
-    text : str
-
-    Returns
-    -------
-    (h, w, 3) uint8 array
-    """
-    from PIL import Image, ImageDraw
-
-    picture = Image.fromarray(image)
-    margin = max(4, image.shape[0] // 60)
-    ImageDraw.Draw(picture).text((margin, margin), text, fill=LABEL_COLOR)
-    return np.asarray(picture)
 
 
 def metadata_text(renderer: str) -> dict[str, str]:

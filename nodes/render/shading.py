@@ -1,16 +1,13 @@
-"""Colours of the faces and the headlight that shades them.
+"""Colours of the faces and the light that shades them.
 
-Shading is computed here, once, for both renderers: every corner of every
-face gets its final colour (face colour times a headlight term) and the
-renderers only interpolate. open3d then draws with its unlit shader and no
-post-processing, which writes vertex colours to the picture verbatim, so a
-heat map shows exactly the colours of :func:`animsynth.nodes.indicator.blue_to_red`
-whichever renderer drew it.
-
-The headlight sits at the eye: a surface facing the camera is brightest and
-one seen edge-on is darkest, which outlines silhouettes and makes the shape
-read without a lighting setup. It is two-sided, so open meshes and faces
-wound the wrong way are lit too.
+The light is a headlight, at the eye: a surface facing the camera is
+brightest and one seen edge-on is darkest, which outlines silhouettes and
+makes the shape read without a lighting setup. It is two-sided, so open
+meshes and faces wound the wrong way are lit too. Creases and the insides
+of folds are darkened by ambient occlusion per vertex (:func:`ambient_occlusion`),
+which separates a leg from the body behind it. The light only scales
+brightness, so a heat map keeps the hues of
+:func:`animsynth.nodes.indicator.blue_to_red`.
 """
 
 from __future__ import annotations
@@ -18,7 +15,6 @@ from __future__ import annotations
 import numpy as np
 
 from animsynth.nodes.errors import InvalidInput
-from animsynth.nodes.mesh import face_normals, vertex_normals
 
 AMBIENT = 0.35  # light a surface seen edge-on still gets, so dark colours stay legible
 CLAY = np.array([0.74, 0.77, 0.82])  # a plain mesh: light blue-grey, reads well on white
@@ -26,54 +22,82 @@ PAIR_COLORS = (np.array([0.55, 0.70, 0.90]), np.array([0.93, 0.68, 0.45]))  # le
 FLEXIBLE_GREY = np.array([0.80, 0.80, 0.80])
 UNSELECTED_FADE = 0.65  # how far unselected parts are mixed towards white
 GOLDEN = 0.618033988749895  # hue step between consecutive parts: never two similar neighbours
+# Ambient occlusion: rays per vertex and how far they look (a fraction of the mesh's
+# diagonal: creases and nearby limbs darken, not the whole body).
+OCCLUSION_RAYS = 8
+OCCLUSION_REACH = 0.08
 
 
-def headlight(positions: np.ndarray, faces: np.ndarray, eye: np.ndarray, smooth: bool) -> np.ndarray:
-    """Brightness of every face corner lit by a light at the eye.
-
-    Parameters
-    ----------
-    positions : (n, 3) float array
-    faces : (m, 3) int array
-    eye : (3,) float array, the camera (and light) position
-    smooth : bool, vertex normals (smooth) or face normals (flat)
-
-    Returns
-    -------
-    (m, 3) float64 array in [AMBIENT, 1]; degenerate faces get AMBIENT.
-    """
-    corners = positions[faces]
-    if smooth:
-        normals = vertex_normals(positions, faces)[faces]
-    else:
-        normals = np.broadcast_to(face_normals(positions, faces)[:, None, :], corners.shape)
-    to_eye = eye - corners
-    to_eye /= np.maximum(np.linalg.norm(to_eye, axis=-1, keepdims=True), np.finfo(float).tiny)
-    facing = np.abs(np.einsum("mcj,mcj->mc", normals, to_eye))
-    return AMBIENT + (1 - AMBIENT) * facing
-
-
-def shade_corners(
-    positions: np.ndarray, faces: np.ndarray, face_colors: np.ndarray, eye: np.ndarray,
-    smooth: bool,
-) -> np.ndarray:
-    """Final colour of every face corner, ready to rasterize.
+def headlight(normals: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """Brightness of surface points lit by a light at the eye.
 
     Parameters
     ----------
-    positions : (n, 3) float array
-    faces : (m, 3) int array
-    face_colors : (m, 3) or (3,) float array in [0, 1], RGB
-    eye : (3,) float array
-    smooth : bool, see :func:`headlight`
+    normals : (p, 3) float array, any length (interpolated normals are shorter than
+        one; zero rows are lit as seen edge-on)
+    directions : (p, 3) float array, unit view rays from the eye to the points
 
     Returns
     -------
-    (m, 3, 3) uint8 array: face, corner, RGB.
+    (p,) array in [AMBIENT, 1], of the inputs' float type
     """
-    colors = np.broadcast_to(np.asarray(face_colors, dtype=np.float64), (len(faces), 3))
-    lit = colors[:, None, :] * headlight(positions, faces, eye, smooth)[:, :, None]
-    return np.round(np.clip(lit, 0.0, 1.0) * 255).astype(np.uint8)
+    n, d = normals.T, directions.T  # rows of coordinates: sums over 3 without a reduction
+    along = np.abs(n[0] * d[0] + n[1] * d[1] + n[2] * d[2])
+    length = np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+    facing = np.divide(along, length, out=np.zeros_like(along), where=length > 0)
+    return AMBIENT + (1 - AMBIENT) * np.minimum(facing, 1.0)
+
+
+def hemisphere_directions(count: int) -> np.ndarray:
+    """``count`` cosine-weighted directions about +z, spread evenly (a Fibonacci spiral).
+
+    Returns
+    -------
+    (count, 3) float64 array of unit vectors with z > 0
+    """
+    i = np.arange(count) + 0.5
+    radius = np.sqrt(i / count)  # cosine weighting: uniform on the disc, lifted
+    angle = np.pi * (3 - np.sqrt(5)) * i
+    return np.column_stack([radius * np.cos(angle), radius * np.sin(angle),
+                            np.sqrt(1 - radius ** 2)])
+
+
+def ambient_occlusion(scene, positions: np.ndarray, normals: np.ndarray,
+                      rays: int = OCCLUSION_RAYS, reach: float = OCCLUSION_REACH) -> np.ndarray:
+    """Share of the sky every vertex sees, within ``reach`` of the mesh's size.
+
+    Each vertex casts ``rays`` cosine-weighted rays about its outward normal;
+    a ray blocked closer than ``reach`` times the diagonal darkens it. Rays
+    start a thousandth of the diagonal off the surface so that a vertex does
+    not occlude itself.
+
+    Parameters
+    ----------
+    scene : raycast.Scene of the mesh
+    positions : (n, 3) float array
+    normals : (n, 3) float array, unit vertex normals (zero rows: unoccluded)
+    rays : int, rays per vertex
+    reach : float, fraction of the bounding-box diagonal
+
+    Returns
+    -------
+    (n,) float64 array in [0, 1]; 1 where nothing is near
+    """
+    usable = np.flatnonzero(np.linalg.norm(normals, axis=1) > 0.5)
+    n = normals[usable]
+    # A tangent frame per vertex: any unit vector orthogonal to the normal, then their cross.
+    helper = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    tangent = np.cross(n, helper)
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+    bitangent = np.cross(n, tangent)
+    local = hemisphere_directions(rays)
+    directions = (local[None, :, 0:1] * tangent[:, None] + local[None, :, 1:2] * bitangent[:, None]
+                  + local[None, :, 2:3] * n[:, None]).reshape(-1, 3)
+    origins = np.repeat(positions[usable], rays, axis=0)
+    blocked = scene.occluded(origins, directions, 1e-3 * scene.scale, reach * scene.scale)
+    seen = np.ones(len(positions))
+    seen[usable] = 1 - blocked.reshape(-1, rays).mean(axis=1)
+    return seen
 
 
 def hsv_to_rgb(hsv: np.ndarray) -> np.ndarray:

@@ -1,18 +1,30 @@
 """Turning pointer input into faces and vertices: rays, the brush, rectangles, the camera.
 
-Everything here is plain numpy over ``(n, 3)`` vertices and ``(m, 3)``
-faces; nothing knows about the browser. A :class:`View` is a pinhole camera
-in the frame viser reports (OpenCV's: x right, y down, z forward) with
-screen positions in [0, 1] from the upper-left corner, as viser's pointer
-events give them.
+Everything here works on ``(n, 3)`` vertices and ``(m, 3)`` faces; nothing
+knows about the browser. A :class:`View` is a pinhole camera in the frame
+viser reports (OpenCV's: x right, y down, z forward) with screen positions
+in [0, 1] from the upper-left corner, as viser's pointer events give them.
+
+Rays go through open3d's RaycastingScene (Embree), the renderer's
+:class:`~animsynth.nodes.render.raycast.Scene`: the first face a ray meets
+is exact, at silhouettes too, and a rectangle's occlusion test is one ray
+from the eye to each candidate face's centroid. Scenes are kept for the few
+meshes last picked on (a click, a stroke and a rectangle on one mesh build
+one scene), keyed by a hash of the mesh's arrays so that an edited mesh
+gets a new one.
 """
 
 from __future__ import annotations
 
+import hashlib
+import threading
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from animsynth.nodes.render.raycast import Scene
 
 # Flip from the camera's OpenCV frame (y down, z forward) to the frame the pose
 # node takes for a view (y up, z towards the viewer).
@@ -28,16 +40,46 @@ class Hit:
     distance: float
 
 
-def pick_face(vertices: np.ndarray, faces: np.ndarray, origin: Sequence[float],
-              direction: Sequence[float]) -> Hit | None:
-    """The nearest face a ray hits (both sides count), or None; Moller-Trumbore on all faces.
+SCENES_KEPT = 4
+_scenes: OrderedDict[bytes, Scene] = OrderedDict()
+_scenes_lock = threading.Lock()
+
+
+def scene_of(vertices: np.ndarray, faces: np.ndarray) -> Scene:
+    """The ray-casting scene of a mesh, built once and kept for the last few meshes.
 
     Parameters
     ----------
     vertices : (n, 3) float array
     faces : (m, 3) int array
-    origin, direction : the ray; the direction need not be unit length
+
+    Returns
+    -------
+    Scene, ready to cast from any thread (its hierarchy is built here, under a lock)
     """
+    vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    digest = hashlib.blake2b(digest_size=16)
+    for array in (vertices, faces):
+        digest.update(np.array(array.shape, dtype=np.int64).tobytes())
+        digest.update(array.tobytes())
+    key = digest.digest()
+    with _scenes_lock:
+        scene = _scenes.get(key)
+        if scene is None:
+            scene = Scene(vertices, faces)
+            # Embree builds its hierarchy on the first query; do it now, not in two threads.
+            scene.cast(np.zeros(3), np.array([[0.0, 0.0, 1.0]]))
+            _scenes[key] = scene
+            while len(_scenes) > SCENES_KEPT:
+                _scenes.popitem(last=False)
+        _scenes.move_to_end(key)
+    return scene
+
+
+def _usable_ray(origin: Sequence[float], direction: Sequence[float],
+                ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The ray as (3,) float arrays with a unit direction, or None when it is malformed."""
     origin = np.asarray(origin, dtype=np.float64)
     direction = np.asarray(direction, dtype=np.float64)
     if origin.shape != (3,) or direction.shape != (3,):
@@ -45,27 +87,59 @@ def pick_face(vertices: np.ndarray, faces: np.ndarray, origin: Sequence[float],
     norm = np.linalg.norm(direction)
     if not (np.isfinite(origin).all() and np.isfinite(direction).all()) or norm == 0:
         return None
-    direction = direction / norm
-    v0, v1, v2 = (vertices[faces[:, i]] for i in range(3))
-    edge1, edge2 = v1 - v0, v2 - v0
-    p = np.cross(direction, edge2)
-    det = np.einsum("ij,ij->i", edge1, p)
-    # Degenerate faces and faces edge-on to the ray have det ~ 0 relative to their edges'
-    # size (whatever the mesh's units); they cannot be hit.
-    scale = np.linalg.norm(edge1, axis=1) * np.linalg.norm(edge2, axis=1)
-    usable = np.abs(det) > 1e-12 * scale
-    inv = np.divide(1.0, det, out=np.zeros_like(det), where=usable)
-    s = origin - v0
-    u = np.einsum("ij,ij->i", s, p) * inv
-    q = np.cross(s, edge1)
-    v = (q @ direction) * inv
-    t = np.einsum("ij,ij->i", edge2, q) * inv
-    hit = usable & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
-    if not hit.any():
+    return origin, direction / norm
+
+
+def _exact_hits(vertices: np.ndarray, faces: np.ndarray, origins: np.ndarray,
+                directions: np.ndarray, face: np.ndarray, distance: np.ndarray) -> np.ndarray:
+    """Distances along unit rays to the planes of the faces Embree found, in float64.
+
+    Embree decides which face a ray meets; where it meets it is recomputed
+    here from that face's plane, so hit points are exact to float64 whatever
+    the mesh's units. Faces seen edge-on keep Embree's distance.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+    origins, directions : (p, 3) float arrays, unit directions
+    face : (p,) int array, the faces hit
+    distance : (p,) float array, Embree's distances (float32 precision)
+
+    Returns
+    -------
+    (p,) float64 array
+    """
+    a, b, c = (vertices[faces[face, i]] for i in range(3))
+    normal = np.cross(b - a, c - a)
+    across = np.einsum("pj,pj->p", normal, directions)
+    scale = np.linalg.norm(normal, axis=1)
+    usable = np.abs(across) > 1e-9 * scale
+    exact = np.einsum("pj,pj->p", normal, a - origins) / np.where(usable, across, 1.0)
+    return np.where(usable, exact, distance)
+
+
+def pick_face(vertices: np.ndarray, faces: np.ndarray, origin: Sequence[float],
+              direction: Sequence[float]) -> Hit | None:
+    """The nearest face a ray hits (both sides count), or None.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+    origin, direction : the ray; the direction need not be unit length
+    """
+    ray = _usable_ray(origin, direction)
+    if ray is None or len(faces) == 0:
         return None
-    candidates = np.flatnonzero(hit)
-    face = int(candidates[np.argmin(t[candidates])])
-    return Hit(face, origin + t[face] * direction, float(t[face]))
+    origin, direction = ray
+    hits = scene_of(vertices, faces).cast(origin, direction[None])
+    if not hits.hit[0]:
+        return None
+    face = int(hits.face[0])
+    t = float(_exact_hits(np.asarray(vertices, np.float64), np.asarray(faces), origin[None],
+                          direction[None], hits.face, hits.distance)[0])
+    return Hit(face, origin + t * direction, t)
 
 
 def nearest_corner(vertices: np.ndarray, faces: np.ndarray, hit: Hit) -> int:
@@ -166,8 +240,7 @@ def stroke_faces(vertices: np.ndarray, faces: np.ndarray,
     """
     covered = [np.zeros(0, dtype=np.int64)]
     previous = None
-    for origin, direction in rays:
-        hit = pick_face(vertices, faces, origin, direction)
+    for hit in pick_faces(vertices, faces, rays):
         if hit is None:
             previous = None
             continue
@@ -176,6 +249,37 @@ def stroke_faces(vertices: np.ndarray, faces: np.ndarray,
         covered += [swept_faces(vertices, faces, start, hit.point, radius), [hit.face]]
         previous = hit.point
     return np.unique(np.concatenate(covered)).astype(np.int64)
+
+
+def pick_faces(vertices: np.ndarray, faces: np.ndarray,
+               rays: Sequence[tuple[Sequence[float], Sequence[float]]]) -> list[Hit | None]:
+    """:func:`pick_face` for many rays, cast in one batch.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+    rays : (origin, direction) pairs
+
+    Returns
+    -------
+    list of Hit or None, one per ray
+    """
+    usable = [_usable_ray(origin, direction) for origin, direction in rays]
+    kept = [i for i, ray in enumerate(usable) if ray is not None]
+    hits: list[Hit | None] = [None] * len(usable)
+    if not kept or len(faces) == 0:
+        return hits
+    origins = np.array([usable[i][0] for i in kept])
+    directions = np.array([usable[i][1] for i in kept])
+    found = scene_of(vertices, faces).cast(origins, directions)
+    met = np.flatnonzero(found.hit)
+    t = _exact_hits(np.asarray(vertices, np.float64), np.asarray(faces), origins[met],
+                    directions[met], found.face[met], found.distance[met])
+    for j, distance in zip(met, t):
+        hits[kept[j]] = Hit(int(found.face[j]), origins[j] + distance * directions[j],
+                            float(distance))
+    return hits
 
 
 def quaternion_matrix(wxyz: Sequence[float]) -> np.ndarray:
@@ -237,83 +341,44 @@ class View:
         return self.rotation @ OPENCV_TO_VIEW
 
 
-# Cells of the depth test: the median face's size on screen, but no smaller than
-# this fraction of the canvas height, and no more cells than this in all (a
-# canvas of any shape: the aspect comes from the browser).
-SMALLEST_DEPTH_CELL = 1 / 1024
-MOST_DEPTH_CELLS = 1 << 22
-# Where a face writes its depth: the barycentric lattice of thirds (corners, edge
-# thirds, centroid), so that a face up to about three cells wide leaves no hole.
-_LATTICE = np.array([(i, j, 3 - i - j) for i in range(4) for j in range(4 - i)]) / 3.0
+# A face counts as seen when the ray to its centroid meets nothing nearer than this
+# fraction of the mesh's size before it: float32 round-off, not a nearer surface.
+SEEN_TOLERANCE = 1e-5
 
 
 def unoccluded(vertices: np.ndarray, faces: np.ndarray, view: View,
                facing: np.ndarray) -> np.ndarray:
-    """Which faces are not hidden behind nearer faces, by a coarse depth buffer.
+    """Which of the ``facing`` faces are not hidden behind other faces.
 
-    The canvas is cut into square cells about the size of the median face
-    on screen; every face that looks at the camera writes its nearest depth
-    into the cells under a lattice of its points (corners, edge thirds,
-    centroid), and a face counts as
-    seen when its centroid is no farther behind the nearest depth written
-    in its centroid's cell than its own plane explains (its depth extent,
-    plus its depth's rate of change on screen times the reach of a
-    neighbour in that cell). Approximate where faces are more than about
-    three cells wide (holes between their lattice points) and at
-    silhouettes (a cell there holds near and far).
+    One ray from the eye to each face's centroid: the face is seen when the
+    first face the ray meets is itself, or one no nearer than the centroid
+    (up to float32 round-off). Exact, at silhouettes too; every face of the
+    mesh can hide another.
 
     Parameters
     ----------
     vertices : (n, 3) float array
     faces : (m, 3) int array
     view : the camera
-    facing : (m,) bool array, faces that look at the camera (the only occluders)
+    facing : (m,) bool array, the faces to test (those that look at the camera)
 
     Returns
     -------
-    (m,) bool array
+    (m,) bool array, False for faces not tested and for faces behind the camera
     """
-    screen, depth = view.project(vertices)
-    corners_screen, corners_depth = screen[faces], depth[faces]  # (m, 3, 2), (m, 3)
-    centroid_screen, centroid_depth = view.project(vertices[faces].mean(axis=1))
-    in_front = facing & np.all(corners_depth > 0, axis=1)
-    if not in_front.any():
-        return np.zeros(len(faces), dtype=bool)
-    # Screen x is scaled by the aspect so that cells are square on the canvas.
-    scale = np.array([view.aspect, 1.0])
-    extent = np.ptp(corners_screen[in_front] * scale, axis=1).max(axis=1)
-    cell = max(float(np.median(extent)), SMALLEST_DEPTH_CELL,
-               np.sqrt(max(view.aspect, 1.0) / MOST_DEPTH_CELLS))
-    columns = int(np.ceil(view.aspect / cell)) + 1
-
-    rows = int(np.ceil(1.0 / cell)) + 1
-    off_canvas = columns * rows  # one more cell, written by points off the canvas, read by none
-
-    def cells(points: np.ndarray) -> np.ndarray:
-        ij = np.floor(np.clip(points, 0.0, 1.0) * scale / cell).astype(np.int64)
-        on_canvas = np.all((points >= 0.0) & (points <= 1.0), axis=-1)
-        return np.where(on_canvas, ij[..., 1] * columns + ij[..., 0], off_canvas)
-
-    writers = np.flatnonzero(in_front)
-    written = cells(np.einsum("pc,wcx->wpx", _LATTICE, corners_screen[writers]))
-    nearest = np.full(off_canvas + 1, np.inf)
-    np.minimum.at(nearest, written.ravel(),
-                  np.repeat(corners_depth[writers].min(axis=1), len(_LATTICE)))
-    # On one surface, depth changes across the canvas at the rate of the face's own
-    # plane; nearer depths written in the same cell by neighbours are excused up to
-    # that rate times the distance a neighbour's corner can be (two cells and a face).
-    corners = corners_screen * scale
-    edges, rises = corners[:, 1:] - corners[:, :1], corners_depth[:, 1:] - corners_depth[:, :1]
-    det = edges[:, 0, 0] * edges[:, 1, 1] - edges[:, 0, 1] * edges[:, 1, 0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        slope_x = (rises[:, 0] * edges[:, 1, 1] - rises[:, 1] * edges[:, 0, 1]) / det
-        slope_y = (rises[:, 1] * edges[:, 0, 0] - rises[:, 0] * edges[:, 1, 0]) / det
-    rate = np.where(np.abs(det) > 1e-15, np.hypot(slope_x, slope_y), np.inf)
-    reach = 2 * cell + np.ptp(corners, axis=1).max(axis=1)
-    with np.errstate(invalid="ignore"):  # an edge-on face (infinite rate) is always excused
-        slack = np.ptp(corners_depth, axis=1) + np.nan_to_num(rate * reach, nan=np.inf)
-    seen = centroid_depth <= nearest[cells(centroid_screen)] + slack
-    return in_front & seen
+    vertices = np.asarray(vertices, dtype=np.float64)
+    _, depth = view.project(vertices)
+    tested = np.flatnonzero(np.asarray(facing, dtype=bool) & np.all(depth[faces] > 0, axis=1))
+    seen = np.zeros(len(faces), dtype=bool)
+    if len(tested) == 0:
+        return seen
+    scene = scene_of(vertices, faces)
+    towards = vertices[faces[tested]].mean(axis=1) - view.position
+    distance = np.linalg.norm(towards, axis=1)
+    hits = scene.cast(view.position, towards)
+    seen[tested] = (hits.face == tested) | (
+        hits.distance >= distance - SEEN_TOLERANCE * scene.scale)
+    return seen
 
 
 def rectangle_faces(vertices: np.ndarray, faces: np.ndarray, view: View,
@@ -345,7 +410,7 @@ def rectangle_faces(vertices: np.ndarray, faces: np.ndarray, view: View,
     facing = np.einsum("ij,ij->i", normals, view.position - centroids) > 0
     screen, _ = view.project(centroids)
     inside = np.all((screen >= low) & (screen <= high), axis=1)
-    return np.flatnonzero(inside & unoccluded(vertices, faces, view, facing)).astype(np.int64)
+    return np.flatnonzero(unoccluded(vertices, faces, view, facing & inside)).astype(np.int64)
 
 
 def screen_turn(centre: Sequence[float], start: Sequence[float], end: Sequence[float],
