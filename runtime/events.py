@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import TextIO
 
 STATUSES = ("computed", "cached", "failed", "blocked")
+FIRST_RUN = "not run before"  # the reason of most computed nodes, not worth a word on screen
 
 
 @dataclass(frozen=True)
@@ -97,7 +98,7 @@ class ProgressPrinter:
                     f"{event.status:<9} {event.seconds:8.3f}s")
             if event.error:
                 line += f"  {event.error}"
-            elif event.reason:  # a node listed as cached, made again because a reader needs it
+            elif event.reason and event.reason != FIRST_RUN:  # why it recomputed
                 line += f"  ({event.reason})"
             self.stream.write(line + "\n")
             for warning in event.warnings:

@@ -29,6 +29,7 @@ from animsynth.graph import registry
 from animsynth.graph.model import Graph, NodeSpec
 from animsynth.graph.node import Node
 from animsynth.runtime.cache import DiskCache, Entry, MemoryCache
+from animsynth.runtime.events import FIRST_RUN
 from animsynth.runtime.recipe import Recipe, cache_policy, recipe_of
 
 CACHED, RECOMPUTE, DEPENDS = "cached", "recompute", "depends"
@@ -102,7 +103,7 @@ def why(recipe: Recipe, previous: dict[str, Any] | None, spec: NodeSpec,
     if entry is not None:
         return "a file it wrote is missing or was changed"
     if previous is None:
-        return "not run before"
+        return FIRST_RUN
     reasons = []
     for name, value in recipe.params.items():
         old = previous["params"].get(name)
