@@ -481,7 +481,8 @@ def _played_frames(
 def _key_times(document: _Json, binary: bytes, sampler: int) -> np.ndarray:
     """(keys,) float64 sampler input times, finite and increasing."""
     index = document.get("animations", 0, "samplers", sampler, "input", kind=int)
-    values = _accessor(document, binary, index, "SCALAR", (_FLOAT,)).astype(np.float64)
+    with np.errstate(invalid="ignore"):  # a damaged file's signalling NaNs are refused below
+        values = _accessor(document, binary, index, "SCALAR", (_FLOAT,)).astype(np.float64)
     where = f"{document.path}: field 'accessors[{index}]'"
     if len(values) == 0 or first_nonfinite(values) is not None or np.any(np.diff(values) <= 0):
         raise InvalidInput(f"{where}': animation key times must be finite and increasing")
