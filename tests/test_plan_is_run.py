@@ -67,3 +67,30 @@ def test_plan_says_what_the_run_does(tmp_path, edit):
     if plan["pk"]["verdict"] != "depends":
         assert plan["pk"]["verdict"] == "recompute"
         assert "'handle_back' reads them" in plan["pk"]["reason"]
+
+
+MONSTER_EDITS = ["wings_scribble.spheres=[[-0.1, 1.55, 0.85, 0.65]]", "legs_partition.gamma=0.06",
+                 "arms.start=6", "legs_warp.weight=5000", "movie.step=4",
+                 "monster.seed=3"]
+
+
+@pytest.mark.slow
+def test_plan_says_what_the_run_does_on_the_monster(tmp_path):
+    """The same on graphs/monster.json: an edit of a parameter of each kind of step."""
+    graph = json.loads((Path(__file__).parents[1] / "graphs" / "monster.json").read_text())
+    for node in graph["nodes"].values():  # outputs into the test's folder
+        if "path" in node.get("params", {}):
+            node["params"]["path"] = "out/" + Path(node["params"]["path"]).name
+    (tmp_path / "g.json").write_text(json.dumps(graph))
+    verdicts(tmp_path)  # fill the cache
+    for edit in MONSTER_EDITS:
+        plan, run = verdicts(tmp_path, edit)
+        assert set(plan) == set(run), edit
+        for node_id, item in plan.items():
+            status = run[node_id]["status"]
+            if item["verdict"] == "cached":
+                assert status == "cached", (edit, node_id, item, run[node_id])
+            elif item["verdict"] == "recompute":
+                assert status == "computed", (edit, node_id, item, run[node_id])
+                assert run[node_id]["reason"] == item["reason"], (edit, node_id)
+        assert any(i["verdict"] == "recompute" for i in plan.values()), edit
