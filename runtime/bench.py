@@ -144,6 +144,7 @@ def measure(size: str, data: Path, repeats: int) -> dict:
         poses.append(timed_run(session, ["posed_frame"])[0])
     result = session.run(targets=["transfer"])
     mesh, frames = result["transfer"].reference, result["transfer"].n_frames
+    gif = gif_seconds_per_frame(result["transfer"], repeats) if size != "million" else None
     del session, result  # the studio's session below replaces it, as a new studio would
     # The million-triangle size shows what fits; a second cold run there takes minutes.
     strokes, drags = (studio_edits(graph, scribbles, MEMORY[size], repeats)
@@ -165,6 +166,7 @@ def measure(size: str, data: Path, repeats: int) -> dict:
         "pose_edit_s": statistics.median(poses), "cold_over_rescribble": cold / change,
         "studio_stroke_s": statistics.median(strokes) if strokes else None,
         "studio_pose_drag_s": statistics.median(drags) if drags else None,
+        "gif_per_frame_s": gif,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "runs": {"cold_s": colds, "scribble_change_s": changes, "pose_edit_s": poses,
                  "studio_stroke_s": strokes, "studio_pose_drag_s": drags},
@@ -231,15 +233,33 @@ def machine() -> dict:
             "system": f"{platform.system()} {platform.release()}"}
 
 
+def gif_seconds_per_frame(animation, repeats: int) -> float:
+    """Seconds per frame to draw an animation as a 480x360 GIF (the demo's movie),
+    rendering and encoding, median of ``repeats`` whole movies."""
+    import tempfile
+
+    from animsynth.nodes.render.pictures import View, animation_pictures, write_movie
+
+    seconds = []
+    with tempfile.TemporaryDirectory() as folder:
+        for _ in range(repeats):
+            start = time.perf_counter()
+            rendered = animation_pictures(animation, View(480, 360, 30.0))
+            write_movie(Path(folder) / "bench.gif", rendered.images, animation.fps,
+                        rendered.renderer)
+            seconds.append((time.perf_counter() - start) / animation.n_frames)
+    return statistics.median(seconds)
+
+
 def table(results: dict) -> str:
     """The results beside the paper's Table 1, as text."""
     lines = [f"{'':9} {'tris':>7} {'fr':>3} {'src':>5} | {'blending s':>17} | {'factorize s':>17} | "
              f"{'solve ms/frame':>17} | {'warp':>5} {'corr':>5} {'interp':>6} | "
              f"{'cold':>6} {'scribble':>8} {'ratio':>5} {'pose ms':>7} {'peak MB':>7} | "
-             f"{'stroke':>6} {'drag':>5}",
+             f"{'stroke':>6} {'drag':>5} {'gif':>5}",
              f"{'':9} {'':>7} {'':>3} {'':>5} | {'ours':>8} {'paper':>8} | {'ours':>8} {'paper':>8} | "
              f"{'ours':>8} {'paper':>8} | {'s':>5} {'s':>5} {'ms/fr':>6} | {'s':>6} {'s':>8} "
-             f"{'':>5} {'':>7} {'':>7} | {'s':>6} {'ms':>5}"]
+             f"{'':>5} {'':>7} {'':>7} | {'s':>6} {'ms':>5} {'ms/fr':>5}"]
     for size, r in results.items():
         _, blending, factorization, solve = PAPER.get(size, (0, np.nan, np.nan, np.nan))
         lines.append(
@@ -251,9 +271,11 @@ def table(results: dict) -> str:
             f"{r['cold_run_s']:6.2f} {r['scribble_change_s']:8.3f} {r['cold_over_rescribble']:5.1f} "
             f"{1000 * r['pose_edit_s']:7.1f} {r['peak_rss_mb']:7.0f} | "
             + (f"{r['studio_stroke_s']:6.3f} {1000 * r['studio_pose_drag_s']:5.1f}"
-               if r["studio_stroke_s"] is not None else f"{'-':>6} {'-':>5}"))
+               if r["studio_stroke_s"] is not None else f"{'-':>6} {'-':>5}")
+            + (f" {1000 * r['gif_per_frame_s']:5.1f}" if r.get("gif_per_frame_s") else f" {'-':>5}"))
     lines.append("Paper: C++ on a Pentium 4 3.4 GHz (Table 1). Ours: medians; "
-                 "one process per size; stroke and drag: the studio's model, no browser.")
+                 "one process per size; stroke and drag: the studio's model, no browser; "
+                 "gif: a 480x360 GIF of the result, drawing and encoding.")
     return "\n".join(lines)
 
 
