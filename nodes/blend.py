@@ -107,10 +107,6 @@ class PartitionBlend:
     faces : (m, 3) int array
     parts : (m,) int array, stiff part per face, -1 flexible (``partition.stiff_parts``)
     kappa : float, the soft-constraint weight of Eq. 5
-
-    Attributes
-    ----------
-    factorizations : int, how many times the system matrix was factored (1)
     """
 
     def __init__(self, faces: np.ndarray, parts: np.ndarray, kappa: float = KAPPA) -> None:
@@ -125,7 +121,6 @@ class PartitionBlend:
         self.held = self.stiff | ~_held_anywhere(laplacian, self.stiff)
         self.kappa = float(kappa)
         self._solver = SPDSolver(smooth_weights_matrix(laplacian, self.held, self.kappa))
-        self.factorizations = 1
 
     def weights(self, selected: np.ndarray) -> np.ndarray:
         """Blending weight of every face for one selection.

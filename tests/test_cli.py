@@ -4,14 +4,13 @@ reports, plans, and a disk cache shared between processes."""
 from __future__ import annotations
 
 import json
-import os
 import subprocess
-import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 import pytest
+from clitools import animsynth as run_cli
 
 TESTS = Path(__file__).resolve().parent
 
@@ -26,10 +25,7 @@ GRAPH = {"animsynth": 1, "nodes": {
 
 
 def animsynth(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    env = dict(os.environ, ANIMSYNTH_PLUGINS="toynodes",
-               PYTHONPATH=os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]))
-    return subprocess.run([sys.executable, "-m", "animsynth.runtime.cli", *args], cwd=cwd,
-                          env=env, capture_output=True, text=True, timeout=120)
+    return run_cli(*args, cwd=cwd, toy_nodes=True)
 
 
 @pytest.fixture

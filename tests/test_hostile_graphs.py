@@ -15,8 +15,6 @@ import json
 import math
 import random
 import signal
-import subprocess
-import sys
 import time
 from collections import Counter
 from contextlib import contextmanager
@@ -25,6 +23,7 @@ from pathlib import Path
 import hostile
 import numpy as np
 import pytest
+from clitools import animsynth as run_cli
 
 import animsynth.nodes  # noqa: F401  (fills the catalog)
 from animsynth.graph import registry
@@ -257,9 +256,6 @@ def test_damaged_cache_entries_are_discarded_never_a_traceback(tmp_path):
         tally("cache entries", "valid" if loaded is not None else "rejected")
 
 
-def animsynth(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "animsynth.runtime.cli", *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=300)
 
 
 def test_odd_command_lines_exit_2_with_one_message(tmp_path):
@@ -278,7 +274,7 @@ def test_odd_command_lines_exit_2_with_one_message(tmp_path):
         ["nodes", "nope"], ["run", "g.json", "--set", "m.path=" + "b" * 300],
     ]
     for case in cases:
-        result = animsynth(*case, cwd=tmp_path)
+        result = run_cli(*case, cwd=tmp_path)
         assert result.returncode == 2, (case, result.stderr)
         assert "Traceback" not in result.stderr, (case, result.stderr)
         tally("command lines", "rejected")

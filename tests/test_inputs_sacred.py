@@ -10,21 +10,15 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from clitools import animsynth
 from synthetic import capped_tube
 
 from animsynth.nodes.formats import write_animation, write_mesh
 from animsynth.nodes.mesh import Animation
-
-
-def animsynth(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "animsynth.runtime.cli", *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=300)
 
 
 def tiny_animation(n_frames: int = 3) -> Animation:

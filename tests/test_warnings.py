@@ -4,11 +4,10 @@ studio's run summary, also when the node that warned is found in the cache."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from clitools import animsynth as run_cli
 
 import animsynth.nodes  # noqa: F401  (fills the catalog)
 from animsynth.graph.fileformat import load_graph
@@ -45,15 +44,12 @@ def legs_graph(folder: Path, spheres) -> Path:
     return path
 
 
-def animsynth(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "animsynth.runtime.cli", *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=600)
 
 
 def test_an_empty_selection_warns_in_the_output_the_report_and_the_plan(tmp_path):
     legs_graph(tmp_path, NOWHERE)
     for attempt in ("computed", "cached"):
-        run = animsynth("run", "legs.json", "--cache", "c", "--report", "r.json", cwd=tmp_path)
+        run = run_cli("run", "legs.json", "--cache", "c", "--report", "r.json", cwd=tmp_path)
         assert run.returncode == 0, run.stderr  # a warning never changes the exit code
         assert "warning: selection: the scribble marks no face" in run.stderr
         records = {r["id"]: r for r in json.loads((tmp_path / "r.json").read_text())["nodes"]}
@@ -61,7 +57,7 @@ def test_an_empty_selection_warns_in_the_output_the_report_and_the_plan(tmp_path
         assert records["selection"]["warnings"] == [
             "the scribble marks no face, so nothing is selected: check its units and place"]
         assert all(r["warnings"] == [] for i, r in records.items() if i != "selection")
-    plan = animsynth("plan", "legs.json", "--cache", "c", "--json", cwd=tmp_path)
+    plan = run_cli("plan", "legs.json", "--cache", "c", "--json", cwd=tmp_path)
     items = {n["id"]: n for n in json.loads(plan.stdout)["nodes"]}
     assert items["selection"]["verdict"] == "cached"
     assert "marks no face" in items["selection"]["warnings"][0]
