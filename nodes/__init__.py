@@ -1,24 +1,14 @@
-"""The algorithm steps of the paper as node types, each module a step.
+"""Geometry and the paper's steps as node types.
 
-Importing this package registers every node type with the engine's catalog.
+- :mod:`animsynth.nodes.kernels`: pure numpy/scipy geometry, one job per
+  function, importing nothing of the engine;
+- :mod:`animsynth.nodes.formats`: reading and writing mesh, animation and
+  picture files;
+- :mod:`animsynth.nodes.steps`: the node types, thin typed declarations
+  around kernels (importing this package registers them);
+- :mod:`animsynth.nodes.types`: the port types of the domain;
+- :mod:`animsynth.nodes.recipes`: the paper's layer chain, built once for the
+  studio, the bench, the tests and the README.
 """
 
-# Imported for their node registrations.
-from animsynth.nodes import (  # noqa: F401
-    blend,
-    correspondence,
-    creatures,
-    fields,
-    gradients,
-    indicator,
-    interpolate,
-    intersections,
-    io,
-    partition,
-    pose,
-    render,
-    scribble,
-    transfer,
-    transform,
-    warp,
-)
+from animsynth.nodes import steps  # noqa: F401  (registers every node type)

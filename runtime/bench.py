@@ -238,7 +238,8 @@ def gif_seconds_per_frame(animation, repeats: int) -> float:
     rendering and encoding, median of ``repeats`` whole movies."""
     import tempfile
 
-    from animsynth.nodes.render.pictures import View, animation_pictures, write_movie
+    from animsynth.nodes.formats.images import write_movie
+    from animsynth.nodes.kernels.pictures import View, animation_pictures
 
     seconds = []
     with tempfile.TemporaryDirectory() as folder:

@@ -11,7 +11,7 @@ in-process under a wall-clock limit (``signal.setitimer``) and classifies it:
 
 - ``valid``: the reader returned a usable mesh, animation or marker array
   (finite values, indices in range);
-- ``rejected``: it raised :class:`~animsynth.nodes.errors.InvalidInput` naming
+- ``rejected``: it raised :class:`~animsynth.nodes.kernels.errors.InvalidInput` naming
   the file;
 - ``traceback``: any other exception, or an InvalidInput that does not name the
   file, or a returned value that is not usable;
@@ -34,10 +34,10 @@ from pathlib import Path
 
 import numpy as np
 
-from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats import read_animation, read_markers, read_mesh, write_animation, write_mesh
 from animsynth.nodes.formats.sequence import write_sequence
-from animsynth.nodes.mesh import Animation, Mesh
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.mesh import Animation, Mesh
 
 # Summary lines of the hostile suites, printed by conftest at the end of the run (a test
 # cannot print past pytest's output capture).

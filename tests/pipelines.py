@@ -7,7 +7,7 @@ from pathlib import Path
 import animsynth.nodes  # noqa: F401
 from animsynth.graph import Graph
 from animsynth.nodes.formats import write_animation, write_mesh
-from animsynth.nodes.mesh import Animation, Mesh
+from animsynth.nodes.kernels.mesh import Animation, Mesh
 from animsynth.runtime import Session
 
 

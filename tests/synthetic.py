@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from animsynth.nodes.mesh import Animation, Mesh, edge_face_incidence
+from animsynth.nodes.kernels.mesh import Animation, Mesh, edge_face_incidence
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ from synthetic import bending_tube
 
 from animsynth.graph import Graph
 from animsynth.nodes.formats import write_mesh
-from animsynth.nodes.mesh import Animation, Mesh, bounding_box_diagonal
+from animsynth.nodes.kernels.mesh import Animation, Mesh, bounding_box_diagonal
 from animsynth.runtime import Session
 
 
@@ -77,8 +77,8 @@ def test_nan_vertices_are_rejected_naming_the_file(tmp_path, tube):
 
 
 def test_nan_in_a_mesh_built_in_python_is_rejected_by_the_kernels(tube):
-    from animsynth.nodes.errors import InvalidInput
-    from animsynth.nodes.warp import warp_meshes
+    from animsynth.nodes.kernels.errors import InvalidInput
+    from animsynth.nodes.kernels.warp import warp_meshes
 
     mesh = tube.animation.reference
     vertices = mesh.vertices.copy()
@@ -101,7 +101,7 @@ def test_frames_with_another_connectivity_are_rejected(tmp_path, tube):
 
 
 def test_an_animation_of_another_vertex_count_is_rejected():
-    from animsynth.nodes.errors import InvalidInput
+    from animsynth.nodes.kernels.errors import InvalidInput
 
     mesh = bending_tube(n_frames=1, n_along=8, n_around=6).animation.reference
     with pytest.raises(InvalidInput, match=r"expected \(k, \d+, 3\) to match the reference"):
@@ -120,9 +120,9 @@ def test_a_target_part_without_markers_is_named(tmp_path, tube):
 
 
 def test_work_too_big_for_memory_is_refused_before_it_starts(tmp_path, tube, monkeypatch):
-    import animsynth.nodes.mesh as mesh_module
+    import animsynth.nodes.kernels.resources as resources
 
-    monkeypatch.setattr(mesh_module, "available_memory", lambda: 1 << 10)  # 1 kB left
+    monkeypatch.setattr(resources, "available_memory", lambda: 1 << 10)  # 1 kB left
     mesh = tube.animation.reference
     result = plain_transfer(tmp_path, tube.animation, mesh, pairs_of(mesh)).run()
     failure = {f.node_id: f for f in result.failures}["grads"]

@@ -3,10 +3,11 @@ import pytest
 from synthetic import face_like
 from test_partition import tube_partition
 
-from animsynth.nodes.blend import PartitionBlend, geodesic_weights, scribble_distance
-from animsynth.nodes.errors import InvalidInput
-from animsynth.nodes.mesh import SPDSolver, bounding_box_diagonal, face_centroids
-from animsynth.nodes.scribble import scribble_mask, selected_faces
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.linalg import SPDSolver
+from animsynth.nodes.kernels.mesh import bounding_box_diagonal, face_centroids
+from animsynth.nodes.kernels.scribble import scribble_mask, selected_faces
+from animsynth.nodes.kernels.weights import PartitionBlend, geodesic_weights, scribble_distance
 
 
 def _left_selected():

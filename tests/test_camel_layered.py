@@ -16,9 +16,9 @@ import pytest
 
 import animsynth.nodes  # noqa: F401  (fills the catalog)
 from animsynth.graph.fileformat import load_graph
-from animsynth.nodes.gradients import deformation_gradients
-from animsynth.nodes.mesh import bounding_box_diagonal, face_normals
-from animsynth.nodes.rotations import polar_rotations
+from animsynth.nodes.kernels.gradients import deformation_gradients
+from animsynth.nodes.kernels.mesh import bounding_box_diagonal, face_normals
+from animsynth.nodes.kernels.rotations import polar_rotations
 from animsynth.runtime import Session
 
 GRAPHS = Path(__file__).resolve().parents[1] / "graphs"

@@ -3,14 +3,14 @@ import pytest
 import scipy.sparse as sp
 from synthetic import bending_tube, capped_tube
 
-from animsynth.nodes.correspondence import (
+from animsynth.nodes.kernels.correspondence import (
     compatible_faces,
     fallback_warning,
     map_face_field,
     map_gradients,
     match_faces,
 )
-from animsynth.nodes.errors import InvalidInput
+from animsynth.nodes.kernels.errors import InvalidInput
 
 
 def _sheet(z, flip, n=10):

@@ -7,10 +7,10 @@ from functools import cache
 import numpy as np
 import pytest
 
-import animsynth.nodes.creatures  # noqa: F401  (registers the creature nodes)
+import animsynth.nodes  # noqa: F401  (registers the creature nodes)
 from animsynth.graph import Graph
 from animsynth.graph.hashing import content_hash
-from animsynth.nodes.creatures import (
+from animsynth.nodes.kernels.creatures import (
     KINDS,
     STARTS_AT_REST,
     creature_frames,
@@ -21,8 +21,8 @@ from animsynth.nodes.creatures import (
     motion_names,
     regional_frames,
 )
-from animsynth.nodes.errors import InvalidInput
-from animsynth.nodes.implicit import (
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.implicit import (
     RoundCones,
     closed_surface_problems,
     euler_characteristic,
@@ -31,15 +31,14 @@ from animsynth.nodes.implicit import (
     smooth_minimum,
     vertices_off_grid_corners,
 )
-from animsynth.nodes.mesh import edge_face_incidence, face_areas
-from animsynth.nodes.skeleton import (
+from animsynth.nodes.kernels.mesh import edge_face_incidence, face_areas, vertex_components
+from animsynth.nodes.kernels.skeleton import (
     SkeletonBuilder,
     bone_transforms,
     joint_rotations,
     skinned_vertices,
     skinning_weights,
 )
-from animsynth.nodes.transfer import vertex_components
 from animsynth.runtime import Session
 
 DEMO_TRIANGLES = 4000

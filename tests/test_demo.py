@@ -12,8 +12,8 @@ import pytest
 import animsynth.nodes  # noqa: F401
 from animsynth.graph import load_graph
 from animsynth.nodes.formats import read_animation
-from animsynth.nodes.gradients import deformation_gradients
-from animsynth.nodes.mesh import face_adjacency, face_normals
+from animsynth.nodes.kernels.gradients import deformation_gradients
+from animsynth.nodes.kernels.mesh import face_adjacency, face_normals
 from animsynth.runtime import Session
 
 MONSTER = Path(__file__).resolve().parents[1] / "graphs" / "monster.json"

@@ -9,8 +9,8 @@ import pytest
 
 import animsynth.nodes  # noqa: F401
 from animsynth.graph import load_graph
-from animsynth.nodes.interpolate import FADE
-from animsynth.nodes.mesh import bounding_box_diagonal
+from animsynth.nodes.kernels.layering import FADE
+from animsynth.nodes.kernels.mesh import bounding_box_diagonal
 from animsynth.runtime import Session
 
 GRAPHS = Path(__file__).resolve().parents[1] / "graphs"

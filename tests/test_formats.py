@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats import (
     dispatch,
     read_animation,
@@ -21,7 +20,8 @@ from animsynth.nodes.formats import (
     write_mesh,
 )
 from animsynth.nodes.formats.atomic import atomic_write
-from animsynth.nodes.mesh import Animation, Mesh
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.mesh import Animation, Mesh
 
 FLOAT32 = {"atol": 1e-6, "rtol": 1e-6}
 

@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats import read_animation, write_animation
 from animsynth.nodes.formats.gltf import MAX_TARGETS_PER_MESH, TARGETS_PER_MESH, write_glb
-from animsynth.nodes.mesh import Animation, Mesh, vertex_normals
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.mesh import Animation, Mesh, vertex_normals
 
 pygltflib = pytest.importorskip("pygltflib", reason="pygltflib reads the .glb back (pip install pygltflib)")
 

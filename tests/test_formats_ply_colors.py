@@ -9,11 +9,11 @@ import scipy.sparse as sp
 
 import animsynth.nodes  # noqa: F401
 from animsynth.graph import Graph
-from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats import read_mesh, write_mesh
 from animsynth.nodes.formats.ply import vertex_average
-from animsynth.nodes.indicator import blue_to_red
-from animsynth.nodes.mesh import Mesh, face_areas
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.mesh import Mesh, face_areas
+from animsynth.nodes.kernels.shading import blue_to_red
 from animsynth.runtime import Session
 
 

@@ -14,11 +14,11 @@ import sys
 import numpy as np
 import pytest
 
-from animsynth.nodes import creatures
-from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats import read_animation, read_mesh, write_animation, write_mesh
 from animsynth.nodes.formats.usd import read_usd, write_usd_animation
-from animsynth.nodes.mesh import Animation, Mesh, vertex_normals
+from animsynth.nodes.kernels import creatures
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.mesh import Animation, Mesh, vertex_normals
 
 pxr = pytest.importorskip("pxr", reason="USD needs Pixar's usd-core (pip install usd-core)")
 from pxr import Usd, UsdGeom  # noqa: E402

@@ -14,7 +14,6 @@ import toynodes  # noqa: F401  (node types the graphs use)
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats import (
     read_animation,
     read_markers,
@@ -22,7 +21,8 @@ from animsynth.nodes.formats import (
     write_animation,
     write_mesh,
 )
-from animsynth.nodes.mesh import Animation, Mesh
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.mesh import Animation, Mesh
 from animsynth.runtime.cli import main
 
 VALID = {"animsynth": 1, "nodes": {

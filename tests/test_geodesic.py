@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from animsynth.nodes.blend import geodesic_weights, heat_method_distance, scribble_distance
-from animsynth.nodes.mesh import bounding_box_diagonal, face_centroids
+from animsynth.nodes.kernels.mesh import bounding_box_diagonal, face_centroids
+from animsynth.nodes.kernels.weights import geodesic_weights, heat_method_distance, scribble_distance
 
 
 def icosphere(levels: int, radius: float = 1.0) -> tuple[np.ndarray, np.ndarray]:

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from synthetic import icosphere
 
-from animsynth.nodes.errors import InvalidInput
-from animsynth.nodes.gradients import PolarGradients, deformation_gradients, face_frames
-from animsynth.nodes.rotations import (
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.gradients import PolarGradients, deformation_gradients, face_frames
+from animsynth.nodes.kernels.rotations import (
     axis_angle_quaternions,
     matrices_from_quaternions,
     nearest_rotations,

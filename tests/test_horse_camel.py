@@ -25,7 +25,7 @@ import pytest
 import animsynth.nodes  # noqa: F401
 from animsynth.graph import load_graph
 from animsynth.nodes.formats.obj import read_obj
-from animsynth.nodes.mesh import bounding_box_diagonal, face_normals
+from animsynth.nodes.kernels.mesh import bounding_box_diagonal, face_normals
 from animsynth.runtime import Session
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "horse-camel"

@@ -20,12 +20,12 @@ import hostile
 import numpy as np
 import pytest
 
-from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats import read_animation, read_markers, read_mesh, write_animation, write_mesh
 from animsynth.nodes.formats.common import FLOAT32_TOLERANCE, PrecisionWarning
 from animsynth.nodes.formats.gltf import read_glb
 from animsynth.nodes.formats.text import MAX_NUMBER_LENGTH, tokenize
-from animsynth.nodes.mesh import Animation, Mesh, bounding_box_diagonal
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.mesh import Animation, Mesh, bounding_box_diagonal
 
 CASES_PER_CLASS = 600  # 12 classes: 7,200 cases, a few seconds
 REAL_CASES_PER_CLASS = 120  # on the real files: 1,440 cases, about a minute

@@ -2,15 +2,15 @@ import numpy as np
 import pytest
 from synthetic import bending_tube
 
-from animsynth.nodes.errors import InvalidInput
-from animsynth.nodes.gradients import deformation_gradients
-from animsynth.nodes.indicator import (
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.gradients import deformation_gradients
+from animsynth.nodes.kernels.indicator import (
     adjacent_gradient_differences,
-    blue_to_red,
     face_flexibility,
     flexibility,
     normalized_flexibility,
 )
+from animsynth.nodes.kernels.shading import blue_to_red
 
 
 def _tube_flexibility(scale=1.0):

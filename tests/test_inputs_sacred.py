@@ -18,7 +18,7 @@ from clitools import animsynth
 from synthetic import capped_tube
 
 from animsynth.nodes.formats import write_animation, write_mesh
-from animsynth.nodes.mesh import Animation
+from animsynth.nodes.kernels.mesh import Animation
 
 
 def tiny_animation(n_frames: int = 3) -> Animation:

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from animsynth.nodes.errors import InvalidInput
-from animsynth.nodes.gradients import PolarGradients
-from animsynth.nodes.interpolate import blend_gradients, compound_gradients
-from animsynth.nodes.rotations import axis_angle_quaternions, matrices_from_quaternions
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.gradients import PolarGradients
+from animsynth.nodes.kernels.layering import blend_gradients, compound_gradients
+from animsynth.nodes.kernels.rotations import axis_angle_quaternions, matrices_from_quaternions
 
 Z = np.array([0.0, 0.0, 1.0])
 

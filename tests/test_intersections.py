@@ -12,8 +12,8 @@ import numpy as np
 import animsynth.nodes  # noqa: F401  (registers the node types)
 from animsynth.graph import Graph
 from animsynth.nodes.formats import write_animation
-from animsynth.nodes.intersections import intersecting_pairs, new_pairs, unique_edges
-from animsynth.nodes.mesh import Animation, Mesh
+from animsynth.nodes.kernels.intersections import intersecting_pairs, new_pairs, unique_edges
+from animsynth.nodes.kernels.mesh import Animation, Mesh
 from animsynth.runtime import Session
 from tests.test_geodesic import icosphere
 

@@ -7,9 +7,9 @@ import pytest
 
 import animsynth.nodes  # noqa: F401
 from animsynth.graph import Graph, GraphError
-from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats import read_animation, write_animation, write_mesh
-from animsynth.nodes.mesh import Animation, Mesh
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.mesh import Animation, Mesh
 from animsynth.runtime import Session
 
 TETRA = Mesh(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]),
@@ -83,7 +83,7 @@ def test_missing_input_file_is_a_validation_error(tmp_path):
 
 
 def test_transform_scales_rotates_moves_and_keeps_mirrored_faces_outward(tmp_path):
-    from animsynth.nodes.mesh import face_normals
+    from animsynth.nodes.kernels.mesh import face_normals
 
     write_mesh(tmp_path / "t.obj", TETRA)
     g = Graph(tmp_path)
@@ -110,8 +110,8 @@ def test_a_frame_pattern_is_a_valid_input_path(tmp_path):
 
 
 def test_weights_and_a_partition_become_face_fields_to_picture(tmp_path):
-    from animsynth.nodes.fields import FaceFieldOf
-    from animsynth.nodes.partition import Partition
+    from animsynth.nodes.kernels.partition import Partition
+    from animsynth.nodes.steps.fields import FaceFieldOf
 
     write_mesh(tmp_path / "t.obj", TETRA)
     g = Graph(tmp_path)

@@ -21,7 +21,7 @@ import pytest
 from synthetic import capped_tube
 
 from animsynth.nodes.formats import write_animation
-from animsynth.nodes.mesh import Animation
+from animsynth.nodes.kernels.mesh import Animation
 
 NODES = {
     "source": {"type": "load_animation", "params": {"path": "../anim.npz"}},

@@ -4,15 +4,9 @@ import numpy as np
 import pytest
 
 from animsynth.graph.hashing import content_hash
-from animsynth.nodes.errors import InvalidInput
-from animsynth.nodes.gradients import PolarGradients
-from animsynth.nodes.interpolate import (
-    FADE,
-    LayeredGradients,
-    apply_layer,
-    fade_in,
-    layer_length,
-)
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.gradients import PolarGradients
+from animsynth.nodes.kernels.layering import FADE, LayeredGradients, apply_layer, fade_in, layer_length
 from animsynth.runtime import codec
 
 M = 5  # faces
@@ -20,7 +14,7 @@ M = 5  # faces
 
 def rotating(k: int, step: float, seed: int = 0) -> PolarGradients:
     """k frames of every face turned about its own axis by step * (frame + 1): all distinct."""
-    from animsynth.nodes.rotations import axis_angle_quaternions, matrices_from_quaternions
+    from animsynth.nodes.kernels.rotations import axis_angle_quaternions, matrices_from_quaternions
 
     axes = np.random.default_rng(seed).normal(size=(M, 3))
     angles = step * (np.arange(k)[:, None] + 1) * np.ones(M)

@@ -2,9 +2,9 @@ import numpy as np
 import scipy.sparse as sp
 from synthetic import bending_tube
 
-from animsynth.nodes.gradients import deformation_gradients
-from animsynth.nodes.indicator import flexibility
-from animsynth.nodes.partition import stiff_parts, target_flexibility
+from animsynth.nodes.kernels.gradients import deformation_gradients
+from animsynth.nodes.kernels.indicator import flexibility
+from animsynth.nodes.kernels.partition import stiff_parts, target_flexibility
 
 
 def tube_partition():

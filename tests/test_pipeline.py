@@ -14,8 +14,9 @@ from synthetic import bending_tube, face_like, smoothstep
 import animsynth.nodes  # noqa: F401
 from animsynth.graph import Graph, registry
 from animsynth.nodes.formats import write_animation
-from animsynth.nodes.mesh import Animation, Mesh, SPDSolver, bounding_box_diagonal
-from animsynth.nodes.rotations import polar_decomposition
+from animsynth.nodes.kernels.linalg import SPDSolver
+from animsynth.nodes.kernels.mesh import Animation, Mesh, bounding_box_diagonal
+from animsynth.nodes.kernels.rotations import polar_decomposition
 from animsynth.runtime import Session
 
 

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from synthetic import capped_tube, smoothstep
 
-from animsynth.nodes import transfer
-from animsynth.nodes.errors import InvalidInput
-from animsynth.nodes.pose import pose_rotations, posed_gradients, solve_posed_frame
-from animsynth.nodes.rotations import matrices_from_quaternions
-from animsynth.nodes.transfer import DeformationTransfer
+from animsynth.nodes.kernels import transfer
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.pose import pose_rotations, posed_gradients, solve_posed_frame
+from animsynth.nodes.kernels.rotations import matrices_from_quaternions
+from animsynth.nodes.kernels.transfer import DeformationTransfer
 
 Z = np.array([0.0, 0.0, 1.0])
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from animsynth.nodes.render.raycast import MISS, Scene, hit_points
+from animsynth.nodes.kernels.raycast import MISS, Scene, hit_points
 from animsynth.runtime.studio.picking import (
     View,
     face_centroids,

@@ -17,32 +17,31 @@ from PIL import Image
 import animsynth.nodes  # noqa: F401  (registers the loaders and the geometry nodes)
 from animsynth.graph import Graph, In, Node, Out, register, types
 from animsynth.nodes.formats import write_animation, write_mesh
-from animsynth.nodes.indicator import blue_to_red
-from animsynth.nodes.mesh import Animation, Mesh, face_centroids
-from animsynth.nodes.render import (
-    Panel,
+from animsynth.nodes.formats.images import write_movie, write_png
+from animsynth.nodes.kernels import rendering as backend
+from animsynth.nodes.kernels.camera import frame_points, project
+from animsynth.nodes.kernels.legend import BAR_STRIP, LEGEND_STRIP, LINE
+from animsynth.nodes.kernels.mesh import Animation, Mesh, face_centroids
+from animsynth.nodes.kernels.pictures import (
+    GAP,
+    GAP_COLOR,
     View,
     animation_pictures,
-    backend,
     field_picture,
     filmstrip_picture,
-    frame_points,
     pair_picture,
     partition_picture,
-    write_movie,
-    write_png,
 )
-from animsynth.nodes.render.camera import project
-from animsynth.nodes.render.legend import BAR_STRIP, LEGEND_STRIP, LINE
-from animsynth.nodes.render.nodes import partition_labels
-from animsynth.nodes.render.pictures import GAP, GAP_COLOR
-from animsynth.nodes.render.shading import (
+from animsynth.nodes.kernels.rendering import Panel
+from animsynth.nodes.kernels.shading import (
     AMBIENT,
     CLAY,
     FLEXIBLE_GREY,
+    blue_to_red,
     hsv_to_rgb,
     partition_colors,
 )
+from animsynth.nodes.steps.render import partition_labels
 from animsynth.runtime import Session
 
 FRONT = View(160, 120, azimuth=0.0, elevation=0.0)  # +X is to the right of the picture
@@ -406,9 +405,9 @@ def test_ambient_occlusion_darkens_a_face_beside_a_wall_only():
     vertices = np.vstack([grid, wall])
     w = len(grid)
     faces = np.vstack([faces, [[w, w + 1, w + 2], [w, w + 2, w + 3]]])
-    from animsynth.nodes.mesh import vertex_normals
-    from animsynth.nodes.render.raycast import Scene
-    from animsynth.nodes.render.shading import ambient_occlusion
+    from animsynth.nodes.kernels.mesh import vertex_normals
+    from animsynth.nodes.kernels.raycast import Scene
+    from animsynth.nodes.kernels.shading import ambient_occlusion
 
     seen = ambient_occlusion(Scene(vertices, faces), vertices, vertex_normals(vertices, faces))
     near_wall = (np.abs(grid[:, 0] + 0.9) < 0.06) & (grid[:, 2] > 0.2) & (grid[:, 2] < 0.8)

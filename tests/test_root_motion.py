@@ -8,11 +8,11 @@ from synthetic import bending_tube, icosphere
 
 import animsynth.nodes  # noqa: F401
 from animsynth.graph import Graph
-from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats import write_animation
-from animsynth.nodes.gradients import deformation_gradients
-from animsynth.nodes.mesh import Animation, Mesh, bounding_box_diagonal
-from animsynth.nodes.transfer import DeformationTransfer, root_targets
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.gradients import deformation_gradients
+from animsynth.nodes.kernels.mesh import Animation, Mesh, bounding_box_diagonal
+from animsynth.nodes.kernels.transfer import DeformationTransfer, root_targets
 from animsynth.runtime import Session
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"

@@ -3,9 +3,9 @@ import pytest
 from synthetic import capped_tube
 from test_partition import tube_partition
 
-from animsynth.nodes.errors import InvalidInput
-from animsynth.nodes.mesh import face_centroids
-from animsynth.nodes.scribble import scribble_mask, selected_faces
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.mesh import face_centroids
+from animsynth.nodes.kernels.scribble import scribble_mask, selected_faces
 
 
 def _fraction_of_part(parts, part, fraction):

@@ -25,7 +25,7 @@ import pytest
 import animsynth.nodes  # noqa: F401
 from animsynth.graph import load_graph
 from animsynth.nodes.formats import write_mesh
-from animsynth.nodes.mesh import Mesh, bounding_box_diagonal
+from animsynth.nodes.kernels.mesh import Mesh, bounding_box_diagonal
 from animsynth.runtime import Session
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -442,7 +442,7 @@ def test_sources_play_with_their_layer_and_show_their_indicator(studio):
 
 def test_an_edit_whose_run_fails_is_undone(studio, monkeypatch):
     from animsynth.graph import registry
-    from animsynth.nodes.errors import InvalidInput
+    from animsynth.nodes.kernels.errors import InvalidInput
 
     before = studio.graph.to_json()
     frames = studio.animation().frames.copy()
@@ -883,10 +883,10 @@ def test_removing_a_layer_keeps_the_pictures_whose_inputs_stay(tmp_path):
 def test_the_studios_geometry_agrees_with_the_nodes_kernels():
     # runtime/ may not import the geometry of nodes/, so the studio has its own small
     # copies of a few rules; they must say what the nodes say.
-    from animsynth.nodes import mesh as node_mesh
-    from animsynth.nodes.interpolate import layer_times
-    from animsynth.nodes.rotations import matrices_from_quaternions
-    from animsynth.nodes.scribble import faces_in_spheres, faces_near_polyline
+    from animsynth.nodes.kernels import mesh as node_mesh
+    from animsynth.nodes.kernels.layering import layer_times
+    from animsynth.nodes.kernels.rotations import matrices_from_quaternions
+    from animsynth.nodes.kernels.scribble import faces_in_spheres, faces_near_polyline
 
     rng = np.random.default_rng(3)
     vertices, faces = grid(6)

@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from animsynth.nodes import creatures
 from animsynth.nodes.formats import write_animation, write_mesh
-from animsynth.nodes.mesh import Animation
+from animsynth.nodes.kernels import creatures
+from animsynth.nodes.kernels.mesh import Animation
 
 TEMPLATES = Path(__file__).resolve().parents[1] / "graphs" / "templates"
 # The monster's four legs (graphs/monster.json), in the target's units.

@@ -6,15 +6,14 @@ import numpy as np
 import pytest
 from synthetic import bending_tube, icosphere
 
-from animsynth.nodes.errors import InvalidInput
-from animsynth.nodes.gradients import deformation_gradients
-from animsynth.nodes.mesh import bounding_box_diagonal
-from animsynth.nodes.transfer import (
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.gradients import deformation_gradients
+from animsynth.nodes.kernels.mesh import bounding_box_diagonal, vertex_components
+from animsynth.nodes.kernels.transfer import (
     DeformationTransfer,
     default_anchors,
     frame_solver,
     gradient_operator,
-    vertex_components,
 )
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"

@@ -3,10 +3,9 @@ import pytest
 from scipy.spatial import cKDTree
 from synthetic import bending_tube, face_like
 
-from animsynth.nodes.errors import InvalidInput
-from animsynth.nodes.mesh import bounding_box_diagonal
-from animsynth.nodes.warp import (
-    Warp,
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.mesh import bounding_box_diagonal
+from animsynth.nodes.kernels.warp import (
     collapse_ratios,
     crowded_marker_pairs,
     least_squares_mesh,
@@ -14,6 +13,7 @@ from animsynth.nodes.warp import (
     warp_meshes,
     warp_warnings,
 )
+from animsynth.nodes.steps.warp import Warp
 
 
 def test_mean_value_weights_of_equilateral_triangle():

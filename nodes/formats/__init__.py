@@ -2,7 +2,7 @@
 
 The five entry points choose the format by extension (see :mod:`.dispatch`
 for the table); each format also has its own module with its reader and
-writer. All readers raise :class:`~animsynth.nodes.errors.InvalidInput` with
+writer. All readers raise :class:`~animsynth.nodes.kernels.errors.InvalidInput` with
 a message naming the file and the line (text formats) or header field
 (binary formats); header counts are compared with the file's size before
 anything is allocated. All writers write to a temporary file in the

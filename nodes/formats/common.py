@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from animsynth.nodes.errors import InvalidInput
-from animsynth.nodes.mesh import (
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.mesh import (
     Animation,
     Mesh,
     bounding_box_diagonal,

@@ -24,7 +24,6 @@ from pathlib import Path
 
 import numpy as np
 
-from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats.common import PathLike
 from animsynth.nodes.formats.gltf import read_glb, write_glb
 from animsynth.nodes.formats.markers import read_markers
@@ -46,7 +45,8 @@ from animsynth.nodes.formats.usd import (
     write_usd_animation,
     write_usd_mesh,
 )
-from animsynth.nodes.mesh import Animation, Mesh
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.mesh import Animation, Mesh
 
 __all__ = ["read_animation", "read_markers", "read_mesh", "write_animation", "write_mesh"]
 

@@ -56,7 +56,6 @@ import struct
 import numpy as np
 import scipy.sparse as sp
 
-from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats.atomic import atomic_write
 from animsynth.nodes.formats.common import (
     FLOAT32_TOLERANCE,
@@ -70,7 +69,8 @@ from animsynth.nodes.formats.common import (
     read_bytes,
     warn_float32_only,
 )
-from animsynth.nodes.mesh import Animation, Mesh, check_mesh
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.mesh import Animation, Mesh, check_mesh
 
 _MAGIC = b"glTF"
 _JSON_CHUNK = 0x4E4F534A

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats.common import PathLike, read_bytes
 from animsynth.nodes.formats.text import tokenize
+from animsynth.nodes.kernels.errors import InvalidInput
 
 
 def read_markers(
@@ -50,3 +50,30 @@ def read_markers(
             raise tokens.error(indices[2 * row + column],
                                f"{side} vertex {values[row]} out of range {bound}")
     return pairs
+
+
+def inline_markers(pairs: list, n_source: int | None, n_target: int | None) -> np.ndarray:
+    """Marker pairs given in the graph, checked like a marker file.
+
+    Parameters
+    ----------
+    pairs : list of [source_vertex, target_vertex]
+    n_source, n_target : vertex counts to check against, or None
+
+    Returns
+    -------
+    (p, 2) int64 array
+    """
+    try:
+        markers = np.array(pairs, dtype=np.int64).reshape(-1, 2)
+    except (TypeError, ValueError):
+        raise InvalidInput("pairs: expected a list of [source_vertex, target_vertex]") from None
+    if len(markers) == 0 or len(markers) != len(pairs):
+        raise InvalidInput("pairs: expected a non-empty list of [source_vertex, target_vertex]")
+    for column, count, name in ((0, n_source, "source"), (1, n_target, "target")):
+        bad = (markers[:, column] < 0) | (count is not None and markers[:, column] >= count)
+        if np.any(bad):
+            row = int(np.flatnonzero(bad)[0])
+            raise InvalidInput(f"pairs[{row}]: {name} vertex {int(markers[row, column])} "
+                               f"is out of range" + (f" for {count} vertices" if count else ""))
+    return markers

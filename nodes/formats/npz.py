@@ -17,7 +17,6 @@ import zlib
 import numpy as np
 
 from animsynth.graph.scratch import write_npz
-from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats.atomic import atomic_write
 from animsynth.nodes.formats.common import (
     PathLike,
@@ -28,7 +27,8 @@ from animsynth.nodes.formats.common import (
     mesh_size,
     storage_dtype,
 )
-from animsynth.nodes.mesh import Animation, Mesh, check_mesh
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.mesh import Animation, Mesh, check_mesh
 
 # Deflate cannot expand data by more than about 1032:1; anything claiming more is corrupt.
 _DEFLATE_MAX_RATIO = 1032

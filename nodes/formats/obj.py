@@ -23,7 +23,7 @@ from animsynth.nodes.formats.common import (
 )
 from animsynth.nodes.formats.polygons import fan_triangulate, ragged_positions
 from animsynth.nodes.formats.text import Tokens, tokenize
-from animsynth.nodes.mesh import Mesh, check_mesh
+from animsynth.nodes.kernels.mesh import Mesh, check_mesh
 
 _SLASH = ord("/")
 

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats.common import PathLike, read_bytes
 from animsynth.nodes.formats.polygons import fan_triangulate, ragged_positions
 from animsynth.nodes.formats.text import Tokens, tokenize
-from animsynth.nodes.mesh import Mesh, check_mesh
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.mesh import Mesh, check_mesh
 
 _KEYWORDS = {b"OFF", b"COFF", b"NOFF", b"CNOFF", b"STOFF", b"STCOFF", b"STNOFF", b"STCNOFF"}
 

@@ -29,7 +29,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats.atomic import atomic_write
 from animsynth.nodes.formats.common import (
     PathLike,
@@ -41,7 +40,8 @@ from animsynth.nodes.formats.common import (
 )
 from animsynth.nodes.formats.polygons import fan_triangulate, ragged_positions
 from animsynth.nodes.formats.text import tokenize
-from animsynth.nodes.mesh import Mesh, check_mesh, face_areas
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.mesh import Mesh, check_mesh, face_areas
 
 _TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",

@@ -20,7 +20,6 @@ import struct
 
 import numpy as np
 
-from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats.atomic import atomic_write
 from animsynth.nodes.formats.common import (
     FLOAT32_TOLERANCE,
@@ -33,7 +32,8 @@ from animsynth.nodes.formats.common import (
     read_bytes,
     warn_float32_only,
 )
-from animsynth.nodes.mesh import Animation, Mesh
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.mesh import Animation, Mesh
 
 _PC2_HEADER = struct.Struct("<12siiffi")
 _PC2_SIGNATURE = b"POINTCACHE2\0"

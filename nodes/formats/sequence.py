@@ -29,10 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats.atomic import staging_folder
 from animsynth.nodes.formats.common import PathLike, check_animation_to_write
-from animsynth.nodes.mesh import Animation, Mesh
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.mesh import Animation, Mesh
 
 MESH_SUFFIXES = (".obj", ".ply")
 _GLOB_CHARS = re.compile(r"[*?\[]")

@@ -20,8 +20,8 @@ from functools import cached_property
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats.common import PathLike
+from animsynth.nodes.kernels.errors import InvalidInput
 
 _WHITESPACE = np.zeros(256, dtype=bool)
 _WHITESPACE[list(b" \t\r\n\v\f")] = True

@@ -47,7 +47,6 @@ from pathlib import Path
 
 import numpy as np
 
-from animsynth.nodes.errors import InvalidInput
 from animsynth.nodes.formats.atomic import staging_folder
 from animsynth.nodes.formats.common import (
     FLOAT32_TOLERANCE,
@@ -63,7 +62,8 @@ from animsynth.nodes.formats.common import (
     warn_float32_only,
 )
 from animsynth.nodes.formats.polygons import fan_triangulate
-from animsynth.nodes.mesh import Animation, Mesh, check_mesh
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.mesh import Animation, Mesh, check_mesh
 
 USD_SUFFIXES = (".usd", ".usda", ".usdc")
 ROOT = "/animsynth"

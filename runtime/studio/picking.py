@@ -6,7 +6,7 @@ viser reports (OpenCV's: x right, y down, z forward) with screen positions
 in [0, 1] from the upper-left corner, as viser's pointer events give them.
 
 Rays go through open3d's RaycastingScene (Embree), the renderer's
-:class:`~animsynth.nodes.render.raycast.Scene`: the first face a ray meets
+:class:`~animsynth.nodes.kernels.raycast.Scene`: the first face a ray meets
 is exact, at silhouettes too, and a rectangle's occlusion test is one ray
 from the eye to each candidate face's centroid. Scenes are kept for the few
 meshes last picked on (a click, a stroke and a rectangle on one mesh build
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from animsynth.nodes.render.raycast import Scene
+from animsynth.nodes.kernels.raycast import Scene
 
 # Flip from the camera's OpenCV frame (y down, z forward) to the frame the pose
 # node takes for a view (y up, z towards the viewer).

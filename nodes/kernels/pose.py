@@ -1,0 +1,150 @@
+"""Pose modification: per-face rotations R of Eq. 6 (paper section 3.2.4).
+
+The user rotates a selected (stiff) part of the target about an axis, given
+in world coordinates or in the coordinates of the view they look through.
+The selected faces get the whole rotation; the flexible faces around the
+part get it in proportion to their blending weight, i.e. SLERP from the
+identity; all other faces none. The rotations enter the transfer as the
+right factor of M R (the rest pose is rotated, then deformed by M), and one
+edited frame is re-solved with the transfer's existing factorization.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.rotations import (
+    axis_angle_quaternions,
+    matrices_from_quaternions,
+)
+
+if TYPE_CHECKING:  # transfer imports this module for posed_gradients
+    from animsynth.nodes.kernels.transfer import DeformationTransfer
+
+# How far from orthonormal (max entry of V^T V - I, |det V - 1|) a view
+# rotation may be before it is rejected as not a rotation.
+_VIEW_TOLERANCE = 1e-6
+
+
+def pose_rotations(
+    weights: np.ndarray,
+    axis: np.ndarray,
+    angle: float,
+    view_rotation: np.ndarray | None = None,
+) -> np.ndarray:
+    """Per-face rotations of one pose edit.
+
+    Face f is rotated by ``weights[f] * angle`` about ``axis``, which is SLERP
+    from the identity to the full rotation with parameter ``weights[f]`` (for
+    |angle| <= pi; beyond, the rotation keeps turning the way it was asked to
+    instead of taking the shorter arc).
+
+    Parameters
+    ----------
+    weights : (m,) float array in [0, 1]; 1 on the selected part, the blending
+        weights (Eq. 5) on flexible faces, 0 elsewhere
+    axis : (3,) float array, nonzero; in world coordinates, or in view
+        coordinates when ``view_rotation`` is given
+    angle : float, radians, right-hand rule about ``axis``
+    view_rotation : (3, 3) float array, optional
+        the view's orientation as a view-to-world rotation: its columns are
+        the view's x (right), y (up) and z (towards the viewer) axes in world
+        coordinates. For a world-to-camera matrix pass its transpose.
+
+    Returns
+    -------
+    (m, 4) float64 array, unit quaternions w-x-y-z.
+
+    Raises
+    ------
+    InvalidInput
+        weights outside [0, 1] or not one per face, a zero axis, a view
+        matrix that is not a rotation.
+    """
+    weights = np.asarray(weights, dtype=np.float64)
+    if weights.ndim != 1 or not np.all((weights >= 0) & (weights <= 1)):
+        raise InvalidInput("pose weights must be one value in [0, 1] per face, shape (m,)")
+    axis = np.asarray(axis, dtype=np.float64)
+    if axis.shape != (3,):
+        raise InvalidInput(f"pose axis has shape {axis.shape}, expected (3,)")
+    if view_rotation is not None:
+        view = np.asarray(view_rotation, dtype=np.float64)
+        if (
+            view.shape != (3, 3)
+            or np.abs(view.T @ view - np.eye(3)).max() > _VIEW_TOLERANCE
+            or abs(np.linalg.det(view) - 1.0) > _VIEW_TOLERANCE
+        ):
+            raise InvalidInput(
+                "pose view_rotation must be a 3x3 rotation (orthonormal, det +1), "
+                "view-to-world"
+            )
+        axis = view @ axis
+    if not np.any(axis):
+        raise InvalidInput("pose axis is zero; give a direction to rotate about")
+    # Most faces do not move (weight 0): they keep the identity, and only the
+    # part and its band are converted, a few milliseconds at 85k faces.
+    rotations = np.zeros(weights.shape + (4,))
+    rotations[:, 0] = 1.0
+    moving = np.flatnonzero(weights > 0)
+    rotations[moving] = axis_angle_quaternions(np.broadcast_to(axis, (len(moving), 3)),
+                                               weights[moving] * angle)
+    return rotations
+
+
+def posed_gradients(gradients: np.ndarray, rotations: np.ndarray) -> np.ndarray:
+    """The product M R of Eq. 6 for every face (and frame).
+
+    Parameters
+    ----------
+    gradients : (..., m, 3, 3) float array, M
+    rotations : (m, 4) float array, R as unit quaternions w-x-y-z
+
+    Returns
+    -------
+    (..., m, 3, 3) float64 array.
+
+    Raises
+    ------
+    InvalidInput
+        a face count that differs between gradients and rotations.
+    """
+    gradients = np.asarray(gradients, dtype=np.float64)
+    rotations = np.asarray(rotations, dtype=np.float64)
+    if rotations.shape != (gradients.shape[-3], 4):
+        raise InvalidInput(
+            f"pose rotations have shape {rotations.shape}, expected "
+            f"({gradients.shape[-3]}, 4) to match the gradients' faces"
+        )
+    # Only faces that turn are multiplied; a pose edit turns a part, not the mesh.
+    turned = np.flatnonzero(np.any(rotations != (1.0, 0.0, 0.0, 0.0), axis=1))
+    posed = gradients.copy()
+    posed[..., turned, :, :] = gradients[..., turned, :, :] @ matrices_from_quaternions(
+        rotations[turned])
+    return posed
+
+
+def solve_posed_frame(
+    solver: DeformationTransfer,
+    gradients: np.ndarray,
+    rotations: np.ndarray,
+    anchor_positions: np.ndarray | None = None,
+) -> np.ndarray:
+    """Re-solve one frame after a pose edit, reusing the solver's factorization.
+
+    Parameters
+    ----------
+    solver : DeformationTransfer, factored for the target and its anchors
+    gradients : (m, 3, 3) float array, the frame's synthesized gradients M
+    rotations : (m, 4) float array, pose rotations R (:func:`pose_rotations`)
+    anchor_positions : (a, 3) float array, optional; default the anchors'
+        reference positions
+
+    Returns
+    -------
+    (n, 3) float64 array, the frame's vertex positions.
+    """
+    posed = posed_gradients(np.asarray(gradients)[None], rotations)
+    return solver.solve(posed, anchor_positions)[0]
