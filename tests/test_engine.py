@@ -245,7 +245,7 @@ def test_building_in_python_rejects_mismatched_ports_at_once(tmp_path):
     g = Graph(tmp_path)
     x = g.add("x", "toy_const")
     f = g.add("f", "toy_factor", x=x)
-    with pytest.raises(GraphError, match="type mismatch: f.solver gives a Solver"):
+    with pytest.raises(GraphError, match="type mismatch: f.solver gives a Factor"):
         g.add("bad", "toy_scale", x=f)
     with pytest.raises(GraphError, match="unknown parameter of toy_scale.*did you mean 'factor'"):
         g.add("bad", "toy_scale", x=x, factr=2.0)
@@ -307,7 +307,7 @@ def test_every_mistake_in_a_graph_file_is_reported_with_its_location(tmp_path):
         "line 7: nodes.y.params.factor: 1000 is above the maximum 100",
         "line 7: nodes.y.params.fctor: unknown parameter of toy_scale (did you mean 'factor'?)",
         "line 7: nodes.y.inputs.x: refers to 'nowhere', which is not a node of this graph",
-        "line 9: nodes.m.inputs.x: type mismatch: f.solver gives a Solver, this input takes a Number",
+        "line 9: nodes.m.inputs.x: type mismatch: f.solver gives a Factor, this input takes a Number",
         "nodes.p.inputs: cycle: p -> q -> p",
         "line 12: nodes.l.params.path: no such file 'numbrs.txt' (did you mean 'numbers.txt'?)",
     ]

@@ -15,7 +15,8 @@ import pytest
 from PIL import Image
 
 import animsynth.nodes  # noqa: F401  (registers the loaders and the geometry nodes)
-from animsynth.graph import Graph, In, Node, Out, register, types
+from animsynth.graph import Graph, In, Node, Out, register
+from animsynth.nodes import types
 from animsynth.nodes.formats import write_animation, write_mesh
 from animsynth.nodes.formats.images import write_movie, write_png
 from animsynth.nodes.kernels import rendering as backend

@@ -14,8 +14,11 @@ from collections import Counter
 import numpy as np
 
 from animsynth.graph import In, InputError, Node, Out, Param, hashing, register, types
+from animsynth.graph.types import PortType
 
 CALLS: Counter = Counter()  # computes per node id, in this process
+
+FACTOR = PortType("Factor", "a memory-only value, like a factorization")
 
 
 @register
@@ -119,7 +122,7 @@ class Factor(Node):
 
     type_id = "toy_factor"
     inputs = {"x": In(types.Number)}
-    outputs = {"solver": Out(types.Solver, memory_only=True)}
+    outputs = {"solver": Out(FACTOR, memory_only=True)}
 
     def compute(self, ctx, x):
         CALLS[ctx.node_id] += 1
@@ -131,7 +134,7 @@ class Apply(Node):
     """Uses a memory-only value."""
 
     type_id = "toy_apply"
-    inputs = {"solver": In(types.Solver), "x": In(types.Number)}
+    inputs = {"solver": In(FACTOR), "x": In(types.Number)}
     outputs = {"y": Out(types.Number)}
 
     def compute(self, ctx, solver, x):

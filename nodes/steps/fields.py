@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from animsynth.graph import In, Node, Out, register, types
+from animsynth.graph import In, Node, Out, register
+from animsynth.nodes import types
 from animsynth.nodes.kernels.errors import InvalidInput
 
 

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from animsynth.graph import In, Node, Out, register, types
+from animsynth.graph import In, Node, Out, register
+from animsynth.nodes import types
 from animsynth.nodes.kernels.indicator import flexibility
 
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from animsynth.graph import In, Node, Out, register, types
+from animsynth.graph import In, Node, Out, register
+from animsynth.nodes import types
 from animsynth.nodes.kernels.intersections import animation_intersections, intersecting_pairs, new_pairs
 from animsynth.nodes.kernels.mesh import check_mesh
 

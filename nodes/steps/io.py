@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from animsynth.graph import In, Node, Out, Param, register, types
+from animsynth.graph import In, Node, Out, Param, register
 from animsynth.graph.footprint import Written
+from animsynth.nodes import types
 from animsynth.nodes.formats import (
     read_animation,
     read_markers,

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from animsynth.graph import In, Node, Out, Param, register, types
+from animsynth.graph import In, Node, Out, Param, register
+from animsynth.nodes import types
 from animsynth.nodes.kernels.errors import InvalidInput
 from animsynth.nodes.kernels.layering import FADE, MAX_OUTPUT_FRAMES, WRAPS, apply_layer, layer_length
 from animsynth.nodes.kernels.resources import check_memory

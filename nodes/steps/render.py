@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from animsynth.graph import In, Node, Out, Param, register, types
+from animsynth.graph import In, Node, Out, Param, register
+from animsynth.nodes import types
 from animsynth.nodes.formats.images import write_movie, write_png
 from animsynth.nodes.kernels.camera import UP_AXES
 from animsynth.nodes.kernels.errors import InvalidInput

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from animsynth.graph import In, Node, Out, Param, register, types
+from animsynth.graph import In, Node, Out, Param, register
+from animsynth.nodes import types
 from animsynth.nodes.kernels.errors import InvalidInput
 from animsynth.nodes.kernels.mesh import Animation, Mesh
 from animsynth.nodes.kernels.pose import posed_gradients

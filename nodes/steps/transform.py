@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from animsynth.graph import In, Node, Out, Param, register, types
+from animsynth.graph import In, Node, Out, Param, register
+from animsynth.nodes import types
 from animsynth.nodes.kernels.mesh import Mesh
 from animsynth.nodes.kernels.transform import transformed_vertices
 

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from animsynth.graph import In, Node, Out, Param, register, types
+from animsynth.graph import In, Node, Out, Param, register
+from animsynth.nodes import types
 from animsynth.nodes.kernels.weights import KAPPA, PartitionBlend, geodesic_weights
 
 
