@@ -312,7 +312,7 @@ def redirect_outputs(graph, folder: Path) -> list[Path]:
 
 
 def command_bench(args) -> int:
-    from animsynth.runtime.bench import DEFAULT_DATA, run_bench
+    from animsynth.apps.bench import DEFAULT_DATA, run_bench
 
     if not 1 <= args.repeats <= 4:
         raise UsageError("--repeats must be 1 to 4 (the bench has 8 distinct scribble changes)")
@@ -328,7 +328,7 @@ def command_studio(args) -> int:
         import viser  # noqa: F401  (imported by the studio; checked first to say how to install it)
     except ImportError:
         raise UsageError("the studio needs viser: pip install viser") from None
-    from animsynth.runtime.studio import serve
+    from animsynth.apps.studio import serve
 
     if not args.no_cache and args.cache is None:
         # The studio touches files only inside the graph's folder (SPEC section 8),

@@ -9,17 +9,18 @@ import pkgutil
 
 import pytest
 
+import animsynth.apps
 import animsynth.graph
 import animsynth.nodes
 import animsynth.runtime
 
 # The studio's server and the optional renderers start processes or need a browser.
-SKIPPED_PREFIXES = ("animsynth.runtime.studio.app",)
+SKIPPED_PREFIXES = ("animsynth.apps.studio.app",)
 
 
 def modules() -> list[str]:
     names = []
-    for package in (animsynth.graph, animsynth.nodes, animsynth.runtime):
+    for package in (animsynth.graph, animsynth.nodes, animsynth.runtime, animsynth.apps):
         for info in pkgutil.walk_packages(package.__path__, package.__name__ + "."):
             if not info.name.startswith(SKIPPED_PREFIXES):
                 names.append(info.name)

@@ -17,30 +17,20 @@ from animsynth.nodes.formats import write_animation
 from animsynth.nodes.kernels.linalg import SPDSolver
 from animsynth.nodes.kernels.mesh import Animation, Mesh, bounding_box_diagonal
 from animsynth.nodes.kernels.rotations import polar_decomposition
+from animsynth.nodes.recipes import add_layer, add_transfer
 from animsynth.runtime import Session
 
 
 def transfer_graph(tmp_path, animation: Animation, pairs) -> Graph:
-    """Source animation onto its own reference through every step of the paper."""
+    """Source animation onto its own reference through every step of the paper (the recipe)."""
     write_animation(tmp_path / "source.npz", animation)
     g = Graph(tmp_path)
     source = g.add("source", "load_animation", path="source.npz")
     markers = g.add("markers", "load_markers", source=source["mesh"], target=source["mesh"],
                     pairs=pairs)
-    grads = g.add("grads", "gradients", animation=source)
-    flex = g.add("flex", "indicator", mesh=source["mesh"], gradients=grads)
-    warp = g.add("warp", "warp", source=source["mesh"], target=source["mesh"], markers=markers)
-    corr = g.add("corr", "correspondence", source=warp["source"], target=warp["target"])
-    mapped = g.add("mapped", "map_gradients", gradients=grads, correspondence=corr)
-    parts = g.add("parts", "partition", flexibility=flex, correspondence=corr,
-                  mesh=source["mesh"])
-    scribble = g.add("scribble", "scribble", mesh=source["mesh"], all=True)
-    selection = g.add("selection", "select", partition=parts, scribble=scribble)
-    system = g.add("blend_system", "blend_system", mesh=source["mesh"], partition=parts)
-    weights = g.add("weights", "blend_weights", system=system, selection=selection)
-    layer = g.add("layer", "blend", layer=mapped, weights=weights)
-    solver = g.add("solver", "transfer_system", mesh=source["mesh"])
-    g.add("result", "transfer", system=solver, gradients=layer)
+    layer = add_layer(g, "layer", "blend", source, source["mesh"], source["mesh"], markers,
+                      scribble={"all": True})
+    add_transfer(g, "result", source["mesh"], layer.gradients)
     return g
 
 
@@ -59,9 +49,9 @@ def test_self_transfer_through_every_step_reproduces_the_animation(tmp_path, tub
     pairs = [[i, i] for i in range(0, animation.reference.n_vertices, 37)]
     result = Session(transfer_graph(tmp_path, animation, pairs), cache_dir=False).run()
     assert result.ok, result.failures
-    np.testing.assert_array_equal(result["weights"], 1.0)
+    np.testing.assert_array_equal(result["layer_weights"], 1.0)
     out = result["result"]
-    anchor = int(result["solver"].anchors[0])
+    anchor = int(result["result_system"].anchors[0])
     error = np.abs(aligned(animation.frames, animation.reference.vertices, anchor)
                    - out.frames).max()
     assert error <= 1e-6 * bounding_box_diagonal(animation.reference.vertices)
@@ -76,7 +66,7 @@ def test_self_transfer_of_the_horse_gallop_reproduces_every_frame(tmp_path, data
     pairs = [[i, i] for i in range(0, gallop.reference.n_vertices, 97)]
     result = Session(transfer_graph(tmp_path, gallop, pairs), cache_dir=False).run()
     assert result.ok, result.failures
-    anchor = int(result["solver"].anchors[0])
+    anchor = int(result["result_system"].anchors[0])
     error = np.abs(aligned(gallop.frames, gallop.reference.vertices, anchor)
                    - result["result"].frames).max()
     assert error <= 1e-6 * bounding_box_diagonal(gallop.reference.vertices)
@@ -86,21 +76,21 @@ def test_scribble_change_reuses_both_factorizations(tmp_path, tube):
     pairs = [[i, i] for i in range(0, tube.animation.reference.n_vertices, 37)]
     session = Session(transfer_graph(tmp_path, tube.animation, pairs), cache_dir=False)
     first = session.run()
-    blend_system, solver = first["blend_system"], first["solver"]
+    blend_system, solver = first["layer_blend_system"], first["result_system"]
     factored, transfers_factored = SPDSolver.factored, solver.factorizations
     left = np.flatnonzero(tube.left).tolist()
-    session.set("scribble", "all", False)
-    session.set("scribble", "faces", left)
+    session.set("layer_scribble", "all", False)
+    session.set("layer_scribble", "faces", left)
     result = session.run()
-    assert result.statuses["blend_system"] == "cached"
-    assert result.statuses["solver"] == "cached"
+    assert result.statuses["layer_blend_system"] == "cached"
+    assert result.statuses["result_system"] == "cached"
     assert {n for n, s in result.statuses.items() if s == "computed"} == {
-        "scribble", "selection", "weights", "layer", "result"}
-    assert result["blend_system"] is blend_system and result["solver"] is solver
+        "layer_scribble", "layer_selection", "layer_weights", "layer", "result"}
+    assert result["layer_blend_system"] is blend_system and result["result_system"] is solver
     # Counted where matrices are factored: a re-factoring blend or transfer fails here.
     assert SPDSolver.factored == factored and solver.factorizations == transfers_factored
-    weights = result["weights"]
-    stiff = result["parts"].parts >= 0
+    weights = result["layer_weights"]
+    stiff = result["layer_partition"].parts >= 0
     assert (weights[stiff & tube.left] == 1).all() and (weights[stiff & tube.right] == 0).all()
     assert (stiff & tube.right).sum() > 0.8 * tube.right.sum()
     # The left half is rigid in the source, the right half now takes nothing: the
@@ -112,12 +102,12 @@ def test_scribble_change_reuses_both_factorizations(tmp_path, tube):
 def test_scribbling_the_moving_half_moves_it(tmp_path, tube):
     pairs = [[i, i] for i in range(0, tube.animation.reference.n_vertices, 37)]
     graph = transfer_graph(tmp_path, tube.animation, pairs)
-    graph.nodes["scribble"].params = {"faces": np.flatnonzero(tube.right).tolist()}
+    graph.nodes["layer_scribble"].params = {"faces": np.flatnonzero(tube.right).tolist()}
     result = Session(graph, cache_dir=False).run()
-    weights = result["weights"]
-    stiff = result["parts"].parts >= 0
+    weights = result["layer_weights"]
+    stiff = result["layer_partition"].parts >= 0
     assert (weights[stiff & tube.right] == 1).all() and (weights[stiff & tube.left] == 0).all()
-    flexible = weights[result["parts"].parts < 0]
+    flexible = weights[result["layer_partition"].parts < 0]
     assert ((flexible > 0) & (flexible < 1)).mean() > 0.5  # blended, not cut
     frames = result["result"].frames
     faces = tube.animation.reference.faces

@@ -10,8 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from animsynth.nodes.kernels.raycast import MISS, Scene, hit_points
-from animsynth.runtime.studio.picking import (
+from animsynth.apps.studio.picking import (
     View,
     face_centroids,
     pick_face,
@@ -19,6 +18,7 @@ from animsynth.runtime.studio.picking import (
     rectangle_faces,
     stroke_faces,
 )
+from animsynth.nodes.kernels.raycast import MISS, Scene, hit_points
 
 
 def square(x0: float, x1: float, y0: float, y1: float, z: float) -> tuple[np.ndarray, np.ndarray]:

@@ -14,12 +14,7 @@ import networkx as nx
 import numpy as np
 import pytest
 
-from animsynth.graph import load_graph
-from animsynth.graph.model import OutputRef
-from animsynth.nodes.formats import read_animation
-from animsynth.runtime.cli import build_parser, load_plugins
-from animsynth.runtime.session import Session
-from animsynth.runtime.studio import (
+from animsynth.apps.studio import (
     StudioModel,
     View,
     brush_faces,
@@ -44,7 +39,12 @@ from animsynth.runtime.studio import (
     scribble_nodes,
     stroke_faces,
 )
-from animsynth.runtime.studio.picking import JOIN_RADII, swept_faces
+from animsynth.apps.studio.picking import JOIN_RADII, swept_faces
+from animsynth.graph import load_graph
+from animsynth.graph.model import OutputRef
+from animsynth.nodes.formats import read_animation
+from animsynth.runtime.cli import build_parser, load_plugins
+from animsynth.runtime.session import Session
 
 MONSTER = Path(__file__).resolve().parents[1] / "graphs" / "monster.json"
 CHROMIUM = Path("/usr/bin/chromium")
@@ -254,7 +254,7 @@ def test_the_studio_command_listens_on_this_machine_by_default():
 
 def test_the_studio_keeps_its_cache_in_the_graphs_folder(tmp_path, monkeypatch):
     pytest.importorskip("viser")
-    import animsynth.runtime.studio as studio_package
+    import animsynth.apps.studio as studio_package
     from animsynth.runtime import cli
 
     class Served:  # stands in for the app: the session is what is looked at
@@ -615,18 +615,18 @@ def test_export_writes_the_result_inside_the_graph_folder_only(studio):
 
 
 def test_the_studio_reads_the_bench_scenario():
-    from animsynth.runtime.bench import scenario
+    from animsynth.apps.bench import scenario
 
     load_plugins()
     graph, _, _ = scenario("dino", Path("/nonexistent"))
     model = StudioModel(Session(graph, cache_dir=False))
     assert model.result_ref == "transfer.animation"  # not the one-frame posed_frame
-    assert model.layers == ["scribble"] and model.mesh_ref == "target.mesh"
-    chain = model.chains["scribble"]
+    assert model.layers == ["legs_scribble"] and model.mesh_ref == "target.mesh"
+    chain = model.chains["legs_scribble"]
     assert (chain.layer_node, chain.source, chain.markers, chain.partition) == (
-        "blend", "source", "markers", "partition")
+        "legs", "source", "markers", "legs_partition")
     with pytest.raises(ValueError):
-        model.remove_layer("scribble")  # the transfer reads it and it has no base
+        model.remove_layer("legs_scribble")  # the transfer reads it and it has no base
 
 
 def test_a_graph_saved_from_the_studio_runs_to_the_animation_it_showed(studio, tmp_path):
@@ -695,7 +695,7 @@ def browser_page():
 def served_monster(browser_page, tmp_path):
     """The studio on a copy of monster.json, open in the browser page, playback held so
     that pictures compare; yields (app, page, the camera the page reported)."""
-    from animsynth.runtime.studio import serve
+    from animsynth.apps.studio import serve
 
     load_plugins()
     shutil.copy(MONSTER, tmp_path / "monster.json")
@@ -800,7 +800,7 @@ def settled_shot(locator, path: Path | None = None, unlike: bytes | None = None)
 def visible_point_of(mesh, faces: np.ndarray, camera) -> np.ndarray:
     """A centroid of one of ``faces`` that the camera's ray through it hits first (so a
     click there picks that face, not a neighbour in front of it), nearest first."""
-    from animsynth.runtime.studio.picking import pick_face
+    from animsynth.apps.studio.picking import pick_face
 
     centroids = face_centroids(mesh.vertices, mesh.faces[faces])
     eye = np.asarray(camera.position)

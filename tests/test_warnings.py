@@ -10,9 +10,9 @@ import pytest
 from clitools import animsynth as run_cli
 
 import animsynth.nodes  # noqa: F401  (fills the catalog)
+from animsynth.apps.studio.model import describe_run
 from animsynth.graph.fileformat import load_graph
 from animsynth.runtime import Session
-from animsynth.runtime.studio.model import describe_run
 
 NOWHERE = [[0.0, 50.0, 0.0, 0.1]]  # far above the monster: marks no face
 

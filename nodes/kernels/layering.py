@@ -33,6 +33,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from enum import Enum
 
 import numpy as np
 
@@ -230,8 +231,44 @@ def _layer_polar(layer: PolarGradients, faces: np.ndarray) -> tuple[np.ndarray, 
     return rotations, layer.matrices[:, faces]
 
 
-MODES = ("blend", "compound")
-WRAPS = ("clamp", "loop")
+class LayerMode(str, Enum):
+    """How a layer combines with its base (3.2.2)."""
+
+    BLEND = "blend"  # interpolate base and layer by the weight
+    COMPOUND = "compound"  # multiply the weighted layer onto the base
+
+    def __str__(self) -> str:
+        return self.value
+
+
+class Wrap(str, Enum):
+    """What a layer shows after its last frame."""
+
+    CLAMP = "clamp"  # hold the last frame
+    LOOP = "loop"  # start over
+
+    def __str__(self) -> str:
+        return self.value
+
+
+MODES = tuple(m.value for m in LayerMode)
+WRAPS = tuple(w.value for w in Wrap)
+
+
+def layer_mode(mode: str) -> LayerMode:
+    """The mode named ``mode``; an unknown name is an error, never a silent default."""
+    try:
+        return LayerMode(mode)
+    except ValueError:
+        raise InvalidInput(f"layer mode {mode!r} is not one of {list(MODES)}") from None
+
+
+def wrap_of(wrap: str) -> Wrap:
+    """The wrap named ``wrap``; an unknown name is an error."""
+    try:
+        return Wrap(wrap)
+    except ValueError:
+        raise InvalidInput(f"wrap {wrap!r} is not one of {list(WRAPS)}") from None
 
 # Output frames over which a layer that starts after frame 0 eases in. On
 # fig09-timing.json a layer's first pose lies up to 9 typical frame steps from
@@ -315,8 +352,7 @@ def layer_times(
     lower, upper : (n_output,) int64 arrays, layer frames
     fraction : (n_output,) float64 array in [0, 1), 0 where a frame is shown as it is
     """
-    if wrap not in WRAPS:
-        raise InvalidInput(f"wrap {wrap!r} is not one of {list(WRAPS)}")
+    wrap = wrap_of(wrap)
     time = (np.arange(n_output) - start) * float(speed)
     active = time >= 0
     time = np.maximum(time, 0.0)
@@ -374,17 +410,17 @@ class LayerRecipe:
     base : PolarGradients (k_b, m) or None for the rest pose
     layer : PolarGradients (k_l, m)
     weights : (m,) float64 array in [0, 1]
-    mode : one of ``MODES``
+    mode : the :class:`LayerMode`
     start, speed, wrap, fade : the layer's timing
     """
 
     base: PolarGradients | None
     layer: PolarGradients
     weights: np.ndarray
-    mode: str
+    mode: LayerMode
     start: int
     speed: float
-    wrap: str
+    wrap: Wrap
     fade: int
 
 
@@ -499,7 +535,7 @@ def _laid_frames(recipe: LayerRecipe, first: int, end: int, warn: Warn | None,
                                             recipe.wrap)
     lower, upper, fraction = lower[first:], upper[first:], fraction[first:]
     shown = fade_in(end, recipe.start, recipe.fade)[first:]
-    combine = blend_gradients if recipe.mode == "blend" else compound_gradients
+    combine = blend_gradients if recipe.mode is LayerMode.BLEND else compound_gradients
     full = np.flatnonzero(shown == 1)
     if len(full) == end - first:  # the common case: no copy of the base's frames
         return combine(base, retimed(layer, lower, upper, fraction), weights)
@@ -575,10 +611,7 @@ def apply_layer(base: PolarGradients | None, layer: PolarGradients, weights: np.
         an unknown mode or wrap, a negative fade, weights or a base that do
         not fit the layer.
     """
-    if mode not in MODES:
-        raise InvalidInput(f"layer mode {mode!r} is not one of {list(MODES)}")
-    if wrap not in WRAPS:
-        raise InvalidInput(f"wrap {wrap!r} is not one of {list(WRAPS)}")
+    mode, wrap = layer_mode(mode), wrap_of(wrap)
     if fade < 0:
         raise InvalidInput(f"fade {fade} must be 0 or more frames")
     if layer.n_faces != len(weights):

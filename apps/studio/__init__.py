@@ -25,8 +25,8 @@ through their attributes (a mesh's ``vertices``/``faces``, an animation's
 compared by name, and nodes are built by type id.
 """
 
-from animsynth.runtime.studio.app import StudioApp, serve
-from animsynth.runtime.studio.layers import (
+from animsynth.apps.studio.app import StudioApp, serve
+from animsynth.apps.studio.layers import (
     LayerChain,
     layer_chain,
     private_nodes,
@@ -34,7 +34,7 @@ from animsynth.runtime.studio.layers import (
     rewired,
     scribble_nodes,
 )
-from animsynth.runtime.studio.model import (
+from animsynth.apps.studio.model import (
     Edit,
     StudioModel,
     describe_run,
@@ -43,7 +43,7 @@ from animsynth.runtime.studio.model import (
     painted,
     scribble_changes,
 )
-from animsynth.runtime.studio.overlays import (
+from animsynth.apps.studio.overlays import (
     OVERLAYS,
     compact,
     face_groups,
@@ -53,7 +53,7 @@ from animsynth.runtime.studio.overlays import (
     part_labels,
     relative,
 )
-from animsynth.runtime.studio.picking import (
+from animsynth.apps.studio.picking import (
     View,
     brush_faces,
     face_centroids,

@@ -1,4 +1,4 @@
-"""The viser front end of a :class:`~animsynth.runtime.studio.model.StudioModel`.
+"""The viser front end of a :class:`~animsynth.apps.studio.model.StudioModel`.
 
 The scene holds the target (left, coloured by the chosen overlay), the
 result (right) and each layer's source animation in a row below them. The
@@ -26,11 +26,9 @@ from typing import Any
 
 import numpy as np
 
-from animsynth.graph.errors import GraphError
-from animsynth.runtime.session import Session
-from animsynth.runtime.studio.layers import LAYER_TYPES
-from animsynth.runtime.studio.model import StudioModel, describe_run
-from animsynth.runtime.studio.overlays import (
+from animsynth.apps.studio.layers import LAYER_TYPES
+from animsynth.apps.studio.model import StudioModel, describe_run
+from animsynth.apps.studio.overlays import (
     OVERLAYS,
     compact,
     face_groups,
@@ -38,7 +36,7 @@ from animsynth.runtime.studio.overlays import (
     label_colour,
     relative,
 )
-from animsynth.runtime.studio.picking import (
+from animsynth.apps.studio.picking import (
     View,
     face_centroids,
     nearest_corner,
@@ -46,6 +44,8 @@ from animsynth.runtime.studio.picking import (
     quaternion_matrix,
     screen_turn,
 )
+from animsynth.graph.errors import GraphError
+from animsynth.runtime.session import Session
 
 TOOLS = ("paint", "erase", "markers", "pose")
 NEW_CREATURE = "(new creature)"

@@ -28,20 +28,13 @@ from typing import Any
 
 import numpy as np
 
-from animsynth.graph import registry
-from animsynth.graph.errors import GraphError, Problem
-from animsynth.graph.fileformat import save_graph
-from animsynth.graph.model import Graph, NodeSpec
-from animsynth.graph.validate import graph_problems
-from animsynth.runtime.session import RunResult, Session
-from animsynth.runtime.studio.layers import (
+from animsynth.apps.studio.layers import (
     LAYER_SUFFIXES,
     LAYER_TYPES,
     LayerChain,
     input_ref,
     inserted_before,
     layer_chain,
-    layer_specs,
     node_of,
     output_refs_of_type,
     private_nodes,
@@ -52,14 +45,21 @@ from animsynth.runtime.studio.layers import (
     scribble_nodes,
     unused_name,
 )
-from animsynth.runtime.studio.overlays import (
+from animsynth.apps.studio.overlays import (
     OVERLAYS,
     heat_labels,
     layer_labels,
     part_labels,
     relative,
 )
-from animsynth.runtime.studio.picking import View, rectangle_faces, stroke_faces
+from animsynth.apps.studio.picking import View, rectangle_faces, stroke_faces
+from animsynth.graph import registry
+from animsynth.graph.errors import GraphError, Problem
+from animsynth.graph.fileformat import save_graph
+from animsynth.graph.model import Graph, NodeSpec
+from animsynth.graph.validate import graph_problems
+from animsynth.nodes.recipes import layer_specs
+from animsynth.runtime.session import RunResult, Session
 
 TRANSIENT_PREFIX = "studio_"
 # The pose preview's nodes, by role; committing keeps all but the frame.
@@ -375,7 +375,7 @@ class StudioModel:
         """A label per target face for an overlay (see :data:`OVERLAYS`); -1 is uncoloured.
 
         Heat maps label weights as they are and flexibility relative to its
-        maximum (:func:`~animsynth.runtime.studio.overlays.relative`).
+        maximum (:func:`~animsynth.apps.studio.overlays.relative`).
 
         Raises
         ------
@@ -507,7 +507,7 @@ class StudioModel:
     def paint_rectangle(self, layer: str, view: View, corner_a: Sequence[float],
                         corner_b: Sequence[float], erase: bool = False) -> Edit | None:
         """Paint (or erase) the faces a screen rectangle selects
-        (:func:`~animsynth.runtime.studio.picking.rectangle_faces`); None when it takes none."""
+        (:func:`~animsynth.apps.studio.picking.rectangle_faces`); None when it takes none."""
         with self.lock:
             mesh = self.target_mesh()
             faces = rectangle_faces(mesh.vertices, mesh.faces, view, corner_a, corner_b)
@@ -565,7 +565,7 @@ class StudioModel:
             markers = self._new_markers(graph, name, source_id, source_mesh)
             base = input_ref(self.graph, self.result_node, "gradients")
             new += layer_specs(name, mode, animation, source_mesh, self.mesh_ref, markers, base,
-                               [int(i) for i in ids])
+                               scribble={"faces": [int(i) for i in ids]})
 
             def apply() -> None:
                 self.graph.nodes = inserted_before(self.graph.nodes, self.result_node, new)

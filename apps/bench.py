@@ -16,7 +16,8 @@ the ratio of a cold run to a scribble change is measured in that process.
 Last, the studio's model takes over that session for brush strokes and pose
 drags, the edits the studio makes.
 
-The bench builds graphs from node type ids only, so it imports no geometry.
+The layer chain comes from the recipes (:mod:`animsynth.nodes.recipes`), as in
+the studio and the tests, so the bench times the chain users run.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from animsynth.graph.model import Graph, OutputRef
+from animsynth.nodes.recipes import add_layer, add_transfer
 from animsynth.runtime.events import RunRecorder
 from animsynth.runtime.session import Session
 
@@ -59,6 +61,7 @@ ELEPHANT_LEGS = ([0.13, 0.2, 0.27, 0.25], [-0.13, 0.2, 0.27, 0.25],
                  [0.13, 0.2, -0.46, 0.25], [-0.13, 0.2, -0.46, 0.25])
 # Scribbles in the order the bench makes them: each selects other legs than the
 # ones before, so that no change can be answered from the cache.
+LAYER = "legs"  # the scribbled layer's name: its nodes are legs_warp, legs_scribble...
 LEG_SETS = ((0, 1), (2, 3), (0, 2), (1, 3), (0, 3), (1, 2), (0, 1, 2), (1, 2, 3), (0, 1, 2, 3))
 
 
@@ -88,25 +91,13 @@ def scenario(size: str, data: Path) -> tuple[Graph, str, list]:
 
 def layer_graph(g: Graph, source: OutputRef, source_mesh: OutputRef, target: OutputRef,
                 markers: OutputRef, spheres: list) -> None:
-    """One scribbled layer of ``source`` on ``target``, its transfer and a pose edit."""
-    gradients = g.add("gradients", "gradients", animation=source)
-    flexibility = g.add("indicator", "indicator", mesh=source_mesh, gradients=gradients)
-    warp = g.add("warp", "warp", source=source_mesh, target=target, markers=markers)
-    correspondence = g.add("correspondence", "correspondence", source=warp["source"],
-                           target=warp["target"])
-    mapped = g.add("mapped", "map_gradients", gradients=gradients, correspondence=correspondence)
-    partition = g.add("partition", "partition", flexibility=flexibility,
-                      correspondence=correspondence, mesh=target)
-    scribble = g.add("scribble", "scribble", mesh=target, spheres=spheres)
-    selection = g.add("select", "select", partition=partition, scribble=scribble)
-    system = g.add("blend_system", "blend_system", mesh=target, partition=partition)
-    weights = g.add("blend_weights", "blend_weights", system=system, selection=selection)
-    blended = g.add("blend", "blend", layer=mapped, weights=weights)
-    solver = g.add("transfer_system", "transfer_system", mesh=target)
-    g.add("transfer", "transfer", system=solver, gradients=blended)
-    pose = g.add("pose", "pose", weights=weights, axis=[0.0, 0.0, 1.0], angle=10.0)
-    g.add("posed_frame", "transfer", system=solver, gradients=blended, rotations=pose,
-          frames=[0])
+    """One scribbled layer (``legs``) of ``source`` on ``target``, its transfer and a pose edit."""
+    legs = add_layer(g, LAYER, "blend", source, source_mesh, target, markers,
+                     scribble={"spheres": spheres})
+    add_transfer(g, "transfer", target, legs.gradients)
+    pose = g.add("pose", "pose", weights=legs["weights"], axis=[0.0, 0.0, 1.0], angle=10.0)
+    g.add("posed_frame", "transfer", system="transfer_system", gradients=legs.gradients,
+          rotations=pose, frames=[0])
 
 
 def timed_run(session: Session, targets: list[str]) -> tuple[float, dict[str, float]]:
@@ -136,7 +127,7 @@ def measure(size: str, data: Path, repeats: int) -> dict:
         nodes.append(per_node)
     changes, poses = [], []
     for spheres in scribbles[1:1 + 2 * repeats]:
-        session.set("scribble", "spheres", spheres)
+        session.set(f"{LAYER}_scribble", "spheres", spheres)
         changes.append(timed_run(session, animation)[0])
     timed_run(session, ["posed_frame"])  # the first pose edit also solves the weights' layer
     for i in range(2 * repeats):
@@ -157,11 +148,11 @@ def measure(size: str, data: Path, repeats: int) -> dict:
     change = statistics.median(changes)
     return {
         "triangles": int(mesh.faces.shape[0]), "frames": frames, "source": origin,
-        "warp_s": node("warp"), "correspondence_s": node("correspondence"),
-        "blend_weights_s": node("blend_system") + node("blend_weights"),
+        "warp_s": node(f"{LAYER}_warp"), "correspondence_s": node(f"{LAYER}_correspondence"),
+        "blend_weights_s": node(f"{LAYER}_blend_system") + node(f"{LAYER}_weights"),
         "factorization_s": node("transfer_system"),
         "solve_per_frame_s": node("transfer") / frames,
-        "interpolate_per_frame_s": node("blend") / frames,
+        "interpolate_per_frame_s": node(LAYER) / frames,
         "cold_run_s": cold, "scribble_change_s": change,
         "pose_edit_s": statistics.median(poses), "cold_over_rescribble": cold / change,
         "studio_stroke_s": statistics.median(strokes) if strokes else None,
@@ -189,8 +180,8 @@ def studio_edits(graph: Graph, scribbles: list, memory: int,
     until the shown frame is re-solved. What the browser then draws is not
     counted.
     """
-    from animsynth.runtime.studio import StudioModel
-    from animsynth.runtime.studio.picking import brush_faces
+    from animsynth.apps.studio import StudioModel
+    from animsynth.apps.studio.picking import brush_faces
 
     model = StudioModel(Session(graph.copy(), cache_dir=False, memory_bytes=memory))
     model.run()
@@ -201,16 +192,16 @@ def studio_edits(graph: Graph, scribbles: list, memory: int,
         x, y, z, radius = legs[leg]
         return brush_faces(mesh.vertices, mesh.faces, (x, y, z), radius)
 
-    strokes = [model.paint_faces("scribble", leg_faces(leg), erase=erase).seconds
+    strokes = [model.paint_faces(f"{LAYER}_scribble", leg_faces(leg), erase=erase).seconds
                for leg, erase in STROKES[:2 * repeats]]
-    parts = model.value("partition").parts
+    parts = model.value(f"{LAYER}_partition").parts
     leg = leg_faces(0)
     face = int(leg[np.argmax(parts[leg] >= 0)])
-    model.preview_pose("scribble", face, 5.0)  # the drag's first step selects the part
+    model.preview_pose(f"{LAYER}_scribble", face, 5.0)  # the drag's first step selects the part
     drags = []
     for i in range(2 * repeats):
         start = time.perf_counter()
-        model.preview_pose("scribble", face, 10.0 + 5.0 * i)
+        model.preview_pose(f"{LAYER}_scribble", face, 10.0 + 5.0 * i)
         drags.append(time.perf_counter() - start)
     return strokes, drags
 
@@ -293,7 +284,7 @@ def profile_change(size: str, data: Path, top: int = 20) -> str:
     graph, _, scribbles = scenario(size, data)
     session = Session(graph, cache_dir=False, memory_bytes=MEMORY[size])
     timed_run(session, ["transfer"])
-    session.set("scribble", "spheres", scribbles[1])
+    session.set(f"{LAYER}_scribble", "spheres", scribbles[1])
     profiler = cProfile.Profile()
     profiler.enable()
     seconds, per_node = timed_run(session, ["transfer"])
@@ -318,7 +309,7 @@ def run_bench(sizes: list[str], data: Path, repeats: int, json_path: str | None,
     results = {}
     for size in sizes:
         print(f"measuring {size} ...", file=sys.stderr, flush=True)
-        child = subprocess.run([sys.executable, "-m", "animsynth.runtime.bench", size, str(data),
+        child = subprocess.run([sys.executable, "-m", "animsynth.apps.bench", size, str(data),
                                 str(repeats)], capture_output=True, text=True)
         if child.returncode != 0:
             print(child.stderr, file=sys.stderr)

@@ -4,11 +4,12 @@ A *layer* is a ``scribble`` node whose marks reach a ``blend`` or
 ``compound`` node: the paper's chain of one source animation laid over the
 target where the user scribbled. :func:`layer_chain` walks the graph from
 the scribble to find the rest of that chain (source, indicator, markers,
-warp, partition, weights, the layer node); :func:`layer_specs` builds a new
-chain, and :func:`rewired` / :func:`private_nodes` take one out.
+warp, partition, weights, the layer node); the recipes
+(:func:`animsynth.nodes.recipes.layer_specs`) build a new chain, and
+:func:`rewired` / :func:`private_nodes` take one out.
 
-These functions read node specs and port type names only, as the engine
-does: no geometry is imported.
+These functions read node specs and port type names; node types are named
+through the recipes module.
 """
 
 from __future__ import annotations
@@ -20,11 +21,11 @@ import networkx as nx
 from animsynth.graph import registry
 from animsynth.graph.errors import GraphError, Problem
 from animsynth.graph.model import Graph, NodeSpec, OutputRef
+from animsynth.nodes.recipes import LAYER_SUFFIXES as CHAIN_SUFFIXES
+from animsynth.nodes.recipes import LAYER_TYPES, POSE_TYPE, SCRIBBLE_TYPE, TRANSFER_TYPE
 
-SCRIBBLE_TYPE = "scribble"
-LAYER_TYPES = ("blend", "compound")
-POSE_TYPE = "pose"
-TRANSFER_TYPE = "transfer"
+# Node ids the studio adds beside a layer's chain: a creature source, new markers.
+LAYER_SUFFIXES = ("source", "markers") + CHAIN_SUFFIXES
 
 
 def node_of(ref: str | None) -> str | None:
@@ -203,56 +204,6 @@ def unused_name(graph: Graph, stem: str, suffixes: tuple[str, ...]) -> str:
         if name not in graph.nodes and not any(f"{name}_{s}" in graph.nodes for s in suffixes):
             return name
     raise AssertionError("unreachable: more names were tried than there are nodes")
-
-
-LAYER_SUFFIXES = ("source", "gradients", "indicator", "markers", "warp", "correspondence",
-                  "mapped", "partition", "scribble", "selection", "blend_system", "weights")
-
-
-def layer_specs(name: str, mode: str, source: str, source_mesh: str, target_mesh: str,
-                markers: str | NodeSpec, base: str | None, faces: list[int]) -> list[NodeSpec]:
-    """The nodes of a new layer ``name`` over ``base``: the paper's whole chain.
-
-    Parameters
-    ----------
-    name : the layer node's id; the other nodes are ``name_gradients`` etc.
-    mode : "blend" or "compound"
-    source, source_mesh : the source animation and its rest mesh (references)
-    target_mesh : the target mesh reference
-    markers : a reference to existing markers, or the spec of a new markers node
-        (which is placed first)
-    base : the gradients laid so far (the stack's top), None for the rest pose
-    faces : the scribble's initial face ids
-    """
-    markers_nodes = [markers] if isinstance(markers, NodeSpec) else []
-    markers_ref = markers.id if isinstance(markers, NodeSpec) else markers
-    n = {suffix: f"{name}_{suffix}" for suffix in LAYER_SUFFIXES}
-    layer_inputs = {"layer": n["mapped"], "weights": n["weights"]}
-    if base is not None:
-        layer_inputs["base"] = base
-    return markers_nodes + [
-        NodeSpec(n["gradients"], "gradients", inputs={"animation": source}),
-        NodeSpec(n["indicator"], "indicator", inputs={"mesh": source_mesh,
-                                                      "gradients": n["gradients"]}),
-        NodeSpec(n["warp"], "warp", inputs={"source": source_mesh, "target": target_mesh,
-                                            "markers": markers_ref}),
-        NodeSpec(n["correspondence"], "correspondence",
-                 inputs={"source": f"{n['warp']}.source", "target": f"{n['warp']}.target"}),
-        NodeSpec(n["mapped"], "map_gradients", inputs={"gradients": n["gradients"],
-                                                       "correspondence": n["correspondence"]}),
-        NodeSpec(n["partition"], "partition", inputs={"flexibility": n["indicator"],
-                                                      "correspondence": n["correspondence"],
-                                                      "mesh": target_mesh}),
-        NodeSpec(n["scribble"], SCRIBBLE_TYPE, params={"faces": list(faces)},
-                 inputs={"mesh": target_mesh}),
-        NodeSpec(n["selection"], "select", inputs={"partition": n["partition"],
-                                                   "scribble": n["scribble"]}),
-        NodeSpec(n["blend_system"], "blend_system", inputs={"mesh": target_mesh,
-                                                            "partition": n["partition"]}),
-        NodeSpec(n["weights"], "blend_weights", inputs={"system": n["blend_system"],
-                                                        "selection": n["selection"]}),
-        NodeSpec(name, mode, inputs=layer_inputs),
-    ]
 
 
 def inserted_before(nodes: dict[str, NodeSpec], anchor: str,
