@@ -45,7 +45,7 @@ def load_plugins() -> None:
     """Import every module that registers node types."""
     modules = [ep.value for ep in entry_points(group="animsynth.plugins")]
     modules += [m.strip() for m in os.environ.get("ANIMSYNTH_PLUGINS", "").split(",") if m.strip()]
-    for module in modules or ["animsynth.nodes"]:
+    for module in modules or ["animsynth.nodes.steps"]:
         importlib.import_module(module)
 
 

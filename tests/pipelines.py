@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import animsynth.nodes  # noqa: F401
+import animsynth.nodes.steps  # noqa: F401  (registers the node types)
 from animsynth.graph import Graph
 from animsynth.nodes.formats import write_animation, write_mesh
 from animsynth.nodes.kernels.mesh import Animation, Mesh

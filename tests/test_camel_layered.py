@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import animsynth.nodes  # noqa: F401  (fills the catalog)
+import animsynth.nodes.steps  # noqa: F401  (registers the node types)
 from animsynth.graph.fileformat import load_graph
 from animsynth.nodes.kernels.gradients import deformation_gradients
 from animsynth.nodes.kernels.mesh import bounding_box_diagonal, face_normals

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import animsynth.nodes  # noqa: F401
+import animsynth.nodes.steps  # noqa: F401  (registers the node types)
 from animsynth.graph import registry
 from animsynth.runtime.cli import describe_node_type, main
 

@@ -7,7 +7,7 @@ from functools import cache
 import numpy as np
 import pytest
 
-import animsynth.nodes  # noqa: F401  (registers the creature nodes)
+import animsynth.nodes.steps  # noqa: F401  (registers the node types)
 from animsynth.graph import Graph
 from animsynth.graph.hashing import content_hash
 from animsynth.nodes.kernels.creatures import (

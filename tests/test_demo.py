@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import animsynth.nodes  # noqa: F401
+import animsynth.nodes.steps  # noqa: F401  (registers the node types)
 from animsynth.graph import load_graph
 from animsynth.nodes.formats import read_animation
 from animsynth.nodes.kernels.gradients import deformation_gradients

@@ -11,7 +11,7 @@ import pytest
 
 import animsynth.apps
 import animsynth.graph
-import animsynth.nodes
+import animsynth.nodes.steps  # noqa: F401  (registers the node types)
 import animsynth.runtime
 
 # The studio's server and the optional renderers start processes or need a browser.

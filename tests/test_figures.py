@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import animsynth.nodes  # noqa: F401
+import animsynth.nodes.steps  # noqa: F401  (registers the node types)
 from animsynth.graph import load_graph
 from animsynth.nodes.kernels.layering import FADE
 from animsynth.nodes.kernels.mesh import bounding_box_diagonal

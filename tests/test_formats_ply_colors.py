@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-import animsynth.nodes  # noqa: F401
+import animsynth.nodes.steps  # noqa: F401  (registers the node types)
 from animsynth.graph import Graph
 from animsynth.nodes.formats import read_mesh, write_mesh
 from animsynth.nodes.formats.ply import vertex_average

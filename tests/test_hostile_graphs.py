@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 from clitools import animsynth as run_cli
 
-import animsynth.nodes  # noqa: F401  (fills the catalog)
+import animsynth.nodes.steps  # noqa: F401  (registers the node types)
 from animsynth.graph import registry
 from animsynth.graph.errors import GraphError
 from animsynth.graph.fileformat import graph_from_text

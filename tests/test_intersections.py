@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-import animsynth.nodes  # noqa: F401  (registers the node types)
+import animsynth.nodes.steps  # noqa: F401  (registers the node types)
 from animsynth.graph import Graph
 from animsynth.nodes.formats import write_animation
 from animsynth.nodes.kernels.intersections import intersecting_pairs, new_pairs, unique_edges

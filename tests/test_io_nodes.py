@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import animsynth.nodes  # noqa: F401
+import animsynth.nodes.steps  # noqa: F401  (registers the node types)
 from animsynth.graph import Graph, GraphError
 from animsynth.nodes.formats import read_animation, write_animation, write_mesh
 from animsynth.nodes.kernels.errors import InvalidInput

@@ -11,7 +11,7 @@ import pytest
 from pipelines import plain_transfer
 from synthetic import bending_tube, face_like, smoothstep
 
-import animsynth.nodes  # noqa: F401
+import animsynth.nodes.steps  # noqa: F401  (registers the node types)
 from animsynth.graph import Graph, registry
 from animsynth.nodes.formats import write_animation
 from animsynth.nodes.kernels.linalg import SPDSolver

@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-import animsynth.nodes  # noqa: F401
+import animsynth.nodes.steps  # noqa: F401  (registers the node types)
 from animsynth.graph import registry
 
 README = (Path(__file__).resolve().parents[1] / "README.md").read_text()

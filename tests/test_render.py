@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-import animsynth.nodes  # noqa: F401  (registers the loaders and the geometry nodes)
+import animsynth.nodes.steps  # noqa: F401  (registers the node types)
 from animsynth.graph import Graph, In, Node, Out, register
 from animsynth.nodes import types
 from animsynth.nodes.formats import write_animation, write_mesh

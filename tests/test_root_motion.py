@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from synthetic import bending_tube, icosphere
 
-import animsynth.nodes  # noqa: F401
+import animsynth.nodes.steps  # noqa: F401  (registers the node types)
 from animsynth.graph import Graph
 from animsynth.nodes.formats import write_animation
 from animsynth.nodes.kernels.errors import InvalidInput

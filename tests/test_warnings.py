@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from clitools import animsynth as run_cli
 
-import animsynth.nodes  # noqa: F401  (fills the catalog)
+import animsynth.nodes.steps  # noqa: F401  (registers the node types)
 from animsynth.apps.studio.model import describe_run
 from animsynth.graph.fileformat import load_graph
 from animsynth.runtime import Session
