@@ -25,7 +25,7 @@ def test_python_example_runs_and_recomputes_only_downstream_of_the_scribble(monk
     scope: dict = {}
     exec(compile(code, "README.md", "exec"), scope)
     computed = {n for n, s in scope["result"].statuses.items() if s == "computed"}
-    assert computed == {"scribble", "selection", "weights", "wings", "result"}
+    assert computed == {"wings_scribble", "wings_selection", "wings_weights", "wings", "result"}
     assert scope["animation"].frames.shape[0] == 48
 
 
