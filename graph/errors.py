@@ -34,6 +34,10 @@ class UnhashableValueError(TypeError):
     """A value the engine cannot fingerprint, so it cannot be cached or compared."""
 
 
+class NotSerializable(TypeError):
+    """A value the disk cache cannot store; it stays in memory only."""
+
+
 class NodeFailed(Exception):
     """A node's compute raised; names the node so the user knows where to look."""
 

@@ -1,8 +1,8 @@
 """Content fingerprints of values, files and recipes.
 
-``content_hash`` is one :func:`functools.singledispatch` function with a
-registration per value type, so a new kind of value gets hashed by adding
-one function, and a value of an unknown type is an error
+``content_hash`` feeds a value to the hasher as its kind says: the kinds
+of value, with how each hashes, is stored and is sized, are declared once
+in :mod:`animsynth.graph.values`, so a value of an unknown type is an error
 (:class:`~animsynth.graph.errors.UnhashableValueError`) rather than a silent
 cache miss. Arrays hash their dtype and shape with their bytes, so arrays
 that differ only in either hash differently. Dataclasses hash their class
@@ -15,8 +15,6 @@ and of the files it reads.
 
 from __future__ import annotations
 
-import dataclasses
-import functools
 import glob
 import json
 import os
@@ -25,10 +23,9 @@ from pathlib import Path
 from stat import S_ISREG
 from typing import Any
 
-import numpy as np
 import xxhash
 
-from animsynth.graph.errors import UnhashableValueError
+from animsynth.graph.values import update
 
 
 def _hasher() -> xxhash.xxh3_128:
@@ -55,83 +52,6 @@ def content_hash(value: Any) -> str:
     h = _hasher()
     update(value, h)
     return h.hexdigest()
-
-
-@functools.singledispatch
-def update(value: Any, h) -> None:
-    """Feed a value's content to hasher ``h``; one registration per value type."""
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        h.update(f"dataclass:{type(value).__module__}.{type(value).__qualname__}".encode())
-        for f in dataclasses.fields(value):
-            h.update(f.name.encode())
-            update(getattr(value, f.name), h)
-        return
-    raise UnhashableValueError(
-        f"cannot fingerprint a value of type {type(value).__module__}.{type(value).__qualname__}; "
-        "register it with animsynth.graph.hashing.update.register, or declare the output "
-        "port memory_only=True"
-    )
-
-
-@update.register
-def _(value: np.ndarray, h) -> None:
-    if value.dtype.hasobject:
-        raise UnhashableValueError("cannot fingerprint an array of Python objects")
-    h.update(f"ndarray:{value.dtype.str}:{value.shape}".encode())
-    h.update(np.ascontiguousarray(value).data)
-
-
-@update.register
-def _(value: np.generic, h) -> None:
-    update(np.asarray(value), h)
-
-
-@update.register(type(None))
-@update.register(bool)
-@update.register(int)
-@update.register(float)
-@update.register(str)
-def _(value, h) -> None:
-    h.update(f"{type(value).__name__}:{value!r}".encode())
-
-
-@update.register
-def _(value: bytes, h) -> None:
-    h.update(b"bytes:%d:" % len(value))
-    h.update(value)
-
-
-@update.register(list)
-@update.register(tuple)
-def _(value, h) -> None:
-    h.update(f"{type(value).__name__}:{len(value)}".encode())
-    for item in value:
-        update(item, h)
-
-
-@update.register
-def _(value: dict, h) -> None:
-    h.update(f"dict:{len(value)}".encode())
-    for key in sorted(value, key=repr):
-        update(key, h)
-        update(value[key], h)
-
-
-def _register_sparse() -> None:
-    import scipy.sparse as sp
-
-    @update.register(sp.sparray)
-    @update.register(sp.spmatrix)
-    def _(value, h) -> None:
-        csr = sp.csr_array(value)
-        csr.sum_duplicates()
-        csr.sort_indices()
-        h.update(f"sparse:{csr.shape}".encode())
-        for part in (csr.data, csr.indices, csr.indptr):
-            update(part, h)
-
-
-_register_sparse()
 
 
 def canonical_json(value: Any) -> str:

@@ -35,6 +35,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from animsynth.graph.enums import StrEnum
 from animsynth.graph.footprint import Written
 from animsynth.graph.types import PortType
 
@@ -42,7 +43,14 @@ REQUIRED = object()
 """Default of a parameter the graph must set."""
 
 PARAM_KINDS = ("float", "int", "bool", "str", "path", "output_path", "list", "json")
-CACHE_POLICIES = ("default", "always", "never_store")
+
+
+class CachePolicy(StrEnum):
+    """How a node's outputs are cached (a node type's ``cache``, or a graph's ``"cache"``)."""
+
+    DEFAULT = "default"          # looked up, kept in memory and on disk
+    ALWAYS = "always"            # never looked up: computed at every run (a live preview)
+    NEVER_STORE = "never_store"  # looked up and kept in memory, never written to disk
 
 
 @dataclass(frozen=True)
@@ -313,7 +321,7 @@ class Node:
     version : int, bumped whenever the algorithm's results change
     inputs, outputs : dict of port name -> :class:`In` / :class:`Out`
     params : dict of parameter name -> :class:`Param`
-    cache : default cache policy, one of ``CACHE_POLICIES``
+    cache : default :class:`CachePolicy` (or its value)
     """
 
     type_id: ClassVar[str] = ""
@@ -321,7 +329,7 @@ class Node:
     inputs: ClassVar[dict[str, In]] = {}
     outputs: ClassVar[dict[str, Out]] = {}
     params: ClassVar[dict[str, Param]] = {}
-    cache: ClassVar[str] = "default"
+    cache: ClassVar[CachePolicy | str] = CachePolicy.DEFAULT
 
     def compute(self, ctx: Context, **values: AnyValue) -> AnyValue:
         raise NotImplementedError(f"node type {self.type_id!r} does not define compute")
@@ -366,8 +374,8 @@ class Node:
         clash = set(cls.inputs) & set(cls.params)
         if clash:
             problems.append(f"names used for both an input and a parameter: {sorted(clash)}")
-        if cls.cache not in CACHE_POLICIES:
-            problems.append(f"cache must be one of {CACHE_POLICIES}")
+        if cls.cache not in CachePolicy.values():
+            problems.append(f"cache must be one of {CachePolicy.values()}")
         for name, param in cls.params.items():
             if not param.required and param.check(param.default):
                 problems.append(f"default of {name}: {param.check(param.default)}")

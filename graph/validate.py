@@ -31,7 +31,7 @@ from animsynth.graph.footprint import (
 )
 from animsynth.graph.hashing import input_glob
 from animsynth.graph.model import ID_PATTERN, Graph, NodeSpec, OutputRef
-from animsynth.graph.node import CACHE_POLICIES
+from animsynth.graph.node import CachePolicy
 
 SCHEMA: dict[str, Any] = {
     "type": "object",
@@ -57,7 +57,7 @@ SCHEMA: dict[str, Any] = {
                             ]
                         },
                     },
-                    "cache": {"enum": list(CACHE_POLICIES)},
+                    "cache": {"enum": CachePolicy.values()},
                 },
             },
         },
@@ -104,8 +104,8 @@ def node_problems(spec: NodeSpec, nodes: dict[str, NodeSpec], base_dir: Path,
         return problems + [Problem(f"{where}.type", f"unknown node type {spec.type!r}"
                                    + registry.suggest(spec.type, registry.type_ids())
                                    + "; `animsynth nodes` lists them")]
-    if spec.cache is not None and spec.cache not in CACHE_POLICIES:
-        problems.append(Problem(f"{where}.cache", f"must be one of {list(CACHE_POLICIES)}"))
+    if spec.cache is not None and spec.cache not in CachePolicy.values():
+        problems.append(Problem(f"{where}.cache", f"must be one of {CachePolicy.values()}"))
     return problems + param_problems(spec, base_dir) + input_problems(spec, nodes, node_ids)
 
 

@@ -1,11 +1,16 @@
 """Caches of node outputs, keyed by recipe key.
 
-Two tiers with one interface (``get``/``put`` of :class:`Entry`):
+Two tiers with one interface, the :class:`Store` protocol: ``get`` looks an
+:class:`Entry` up (its output hashes, not its values), ``load`` reads its
+values, ``put`` keeps an entry and says which outputs the tier now holds,
+``discard`` drops one. The resolver and the executor use nothing else.
 
-- :class:`MemoryCache`, an LRU bounded in bytes, holding values of any
-  kind (factorizations included);
+- :class:`MemoryCache`, bounded in bytes (sizes from
+  :func:`animsynth.graph.values.nbytes`), holding values of any kind
+  (factorizations included);
 - :class:`DiskCache`, a content-addressed folder that survives the process
-  and is shared between processes. Each entry is two files under
+  and is shared between processes, holding the values the codec can store
+  (:mod:`animsynth.runtime.codec`). Each entry is two files under
   ``objects/<2 hex>/``: ``<key>.npz`` with the serializable values, then
   ``<key>.json`` with the output hashes. Both are written to a temp file and
   renamed, the JSON last, so a reader sees a whole entry or none; two
@@ -14,24 +19,24 @@ Two tiers with one interface (``get``/``put`` of :class:`Entry`):
   truncated entry costs a recomputation, never a crash.
 
 An entry's *hashes* are enough to key downstream nodes, so a cached node's
-values are loaded only when a node that recomputes needs them.
+values are loaded only when a node that recomputes needs them. What each
+graph's last run did (for ``plan`` to explain changes) is not a cache entry:
+it is kept beside them by :mod:`animsynth.runtime.records`.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import sys
 import warnings
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import Any, Protocol, runtime_checkable
 
 from animsynth.graph.hashing import content_hash
 from animsynth.graph.scratch import atomic_write, remove_leftovers
+from animsynth.graph.values import nbytes, storable
 from animsynth.runtime import codec
 
 
@@ -61,6 +66,30 @@ class Entry:
         return True
 
 
+@runtime_checkable
+class Store(Protocol):
+    """A tier of the cache: entries by recipe key, with the values the tier can hold."""
+
+    def get(self, key: str) -> Entry | None:
+        """The entry of ``key`` (hashes, files, warnings, stored outputs; values when the
+        tier holds them at hand), or None; a lookup, not a read of its values."""
+
+    def load(self, key: str, hashes: dict[str, str]) -> dict[str, Any] | None:
+        """The values the tier keeps of the entry whose outputs have these ``hashes``
+        (possibly not every output), or None; a read of them."""
+
+    def put(self, key: str, entry: Entry, seconds: float = 0.0) -> frozenset[str]:
+        """Keep ``entry``, whose values took ``seconds`` to compute or load.
+
+        Returns
+        -------
+        frozenset of the outputs whose values the tier now holds.
+        """
+
+    def discard(self, key: str) -> None:
+        """Forget the entry of ``key``, if any."""
+
+
 # What losing any entry costs beyond its own compute time: making it again may
 # first mean making its inputs again (a mesh evicted for 1 MB can cost a 50 MB
 # animation's reload). Counting it keeps small values ahead of large ones.
@@ -79,30 +108,6 @@ class _Held:
     last_read: int = 0
 
 
-def value_nbytes(value: Any, depth: int = 0) -> int:
-    """Rough memory footprint of a value: array bytes plus a small overhead per object."""
-    if isinstance(value, np.ndarray):
-        return value.nbytes + 112
-    if isinstance(value, (list, tuple)):
-        return 64 + sum(value_nbytes(v, depth) for v in value)
-    if isinstance(value, dict):
-        return 64 + sum(value_nbytes(v, depth) for v in value.values())
-    if hasattr(value, "__dataclass_fields__"):
-        return 64 + sum(value_nbytes(getattr(value, f), depth) for f in value.__dataclass_fields__)
-    nbytes = getattr(value, "nbytes", None)
-    if isinstance(nbytes, (int, np.integer)):
-        return int(nbytes)
-    data = getattr(value, "data", None)
-    if isinstance(data, np.ndarray):  # scipy sparse
-        return sum(getattr(value, a).nbytes for a in ("data", "indices", "indptr")
-                   if isinstance(getattr(value, a, None), np.ndarray))
-    if depth < 3 and hasattr(value, "__dict__"):
-        # Solvers and the like: what they hold in arrays (memory a C library
-        # keeps out of sight cannot be counted).
-        return 64 + sum(value_nbytes(v, depth + 1) for v in vars(value).values())
-    return sys.getsizeof(value)
-
-
 class MemoryCache:
     """Entries held in memory up to ``max_bytes``; what is least likely to be missed goes first.
 
@@ -116,8 +121,8 @@ class MemoryCache:
     recomputation most likely starts: at Elephant size a cold run cannot
     hold both the source's and the mapped gradients (420 MB each), and it
     is the source's, needed again only if the markers change, that go.
-    Only reading a value counts (:meth:`get`); looking up an entry's hashes
-    (:meth:`peek`) does not, since a run looks up every node but reads the
+    Only reading a value counts (:meth:`load`); looking up an entry's hashes
+    (:meth:`get`) does not, since a run looks up every node but reads the
     values of few.
 
     Evicting drops an entry's values but keeps its output hashes (a few
@@ -140,7 +145,7 @@ class MemoryCache:
         """Begin a run: from now on, reads count as this run's."""
         self._run += 1
 
-    def peek(self, key: str) -> Entry | None:
+    def get(self, key: str) -> Entry | None:
         """The entry (values included, when still held), without counting as a read."""
         held = self._entries.get(key)
         if held is not None:
@@ -150,17 +155,21 @@ class MemoryCache:
             self._hashes.move_to_end(key)  # hashes serve lookups: keep the looked-up ones
         return stub
 
-    def get(self, key: str) -> Entry | None:
-        """The entry (values included, when still held), counted as a read of its values."""
+    def load(self, key: str, hashes: dict[str, str]) -> dict[str, Any] | None:
+        """The values held for ``key``, counted as a read; None when evicted or never held.
+        They were computed here or checked when loaded, so only the entry's ``hashes``
+        are compared, not the values hashed again."""
         held = self._entries.get(key)
-        if held is not None:
-            self._read(held)
-        return self.peek(key)
+        if held is None or held.entry.hashes != hashes:
+            return None
+        self._read(held)
+        return held.entry.values
 
-    def put(self, key: str, entry: Entry, seconds: float = 0.0) -> None:
-        """Hold ``entry``, which took ``seconds`` to compute (or load), evicting as needed."""
+    def put(self, key: str, entry: Entry, seconds: float = 0.0) -> frozenset[str]:
+        """Hold ``entry``, which took ``seconds`` to compute (or load), evicting as needed;
+        every value is held (the budget may evict it later)."""
         self.discard(key)
-        size = value_nbytes(entry.values)
+        size = nbytes(entry.values)
         held = _Held(entry, size, (seconds + RECOMPUTE_OVERHEAD_S) / max(size, 1))
         self._read(held)
         self._entries[key] = held
@@ -168,6 +177,7 @@ class MemoryCache:
         while self.nbytes > self.max_bytes and len(self._entries) > 1:
             victim = min((k for k in self._entries if k != key), key=self._eviction_order)
             self._evict(victim)
+        return frozenset(entry.values)
 
     def _eviction_order(self, key: str) -> tuple[int, float, int]:
         held = self._entries[key]
@@ -188,6 +198,7 @@ class MemoryCache:
             self._hashes.popitem(last=False)
 
     def discard(self, key: str) -> None:
+        """Forget the entry of ``key``, values and hashes."""
         held = self._entries.pop(key, None)
         if held is not None:
             self.nbytes -= held.size
@@ -217,11 +228,12 @@ class DiskCache:
         return folder / f"{key}.json", folder / f"{key}.npz"
 
     def get(self, key: str) -> Entry | None:
-        """The entry's hashes and files (values are loaded by :meth:`load_values`);
-        None when absent, and a malformed entry is discarded as if it were absent."""
+        """The entry's hashes and files (values are read by :meth:`load`); None when
+        absent, and a malformed entry is discarded as if it were absent. A lookup
+        counts as a use: what the next runs look up stays longest."""
         meta_path, _ = self._paths(key)
         try:
-            entry = _entry_from_meta(_read_json(meta_path))
+            entry = _entry_from_meta(read_json(meta_path))
             os.utime(meta_path)  # recency for eviction
         except FileNotFoundError:
             return None
@@ -230,7 +242,7 @@ class DiskCache:
             return None
         return entry
 
-    def load_values(self, key: str, hashes: dict[str, str]) -> dict[str, Any] | None:
+    def load(self, key: str, hashes: dict[str, str]) -> dict[str, Any] | None:
         """The stored values of an entry, each checked against its content hash.
 
         Parameters
@@ -264,19 +276,28 @@ class DiskCache:
             return None
         return values
 
-    def put(self, key: str, entry: Entry, values: dict[str, Any]) -> None:
-        """Store an entry with the given (serializable) values; ``entry.stored`` then
-        names them."""
+    def put(self, key: str, entry: Entry, seconds: float = 0.0) -> frozenset[str]:
+        """Store the entry with those of its values the codec can store; the others
+        (a solver) are kept in memory only. ``seconds`` does not matter here: the disk
+        evicts by last use alone.
+
+        Raises
+        ------
+        OSError
+            the folder cannot be written (full, vanished).
+        """
+        stored = {port: value for port, value in entry.values.items() if storable(value)}
         meta_path, data_path = self._paths(key)
         meta_path.parent.mkdir(parents=True, exist_ok=True)
         remove_leftovers(meta_path.parent)  # of writers killed mid-entry
-        _atomic_write(data_path, codec.dumps(values))
+        _atomic_write(data_path, codec.dumps(stored))
         _atomic_write(meta_path, json.dumps({"hashes": entry.hashes, "files": entry.files,
                                              "warnings": entry.warnings,
-                                             "stored": sorted(values)}).encode())
-        entry.stored = frozenset(values)
+                                             "stored": sorted(stored)}).encode())
+        return frozenset(stored)
 
     def discard(self, key: str) -> None:
+        """Delete the entry's files, if any."""
         for path in self._paths(key):
             try:
                 path.unlink()
@@ -297,7 +318,7 @@ class DiskCache:
         return found
 
     def clear(self) -> int:
-        """Remove every entry and run record (only the files this cache writes).
+        """Remove every entry (only the files this cache writes).
 
         Returns
         -------
@@ -306,8 +327,6 @@ class DiskCache:
         entries = self.entries()
         for _, key, _ in entries:
             self.discard(key)
-        for record in (self.root / "runs").glob("*.json"):
-            record.unlink(missing_ok=True)
         return len(entries)
 
     def trim(self) -> int:
@@ -318,7 +337,7 @@ class DiskCache:
         -------
         int, the number of entries evicted.
         """
-        for folder in [self.root / "runs", *(self.root / "objects").glob("??")]:
+        for folder in (self.root / "objects").glob("??"):
             remove_leftovers(folder)  # of processes killed while writing an entry
         entries = sorted(self.entries())
         total = sum(size for _, _, size in entries)
@@ -330,23 +349,6 @@ class DiskCache:
             total -= size
             evicted += 1
         return evicted
-
-    # -- a small record of each graph's last run, for `plan` to explain changes --------
-    def read_record(self, name: str) -> dict[str, Any]:
-        """The record of a graph's last run: node id -> its recipe; malformed ones dropped."""
-        try:
-            record = _read_json(self.root / "runs" / f"{name}.json")
-        except (OSError, ValueError):
-            return {}
-        if not isinstance(record, dict):
-            return {}
-        return {node: recipe for node, recipe in record.items() if _is_recipe_record(recipe)}
-
-    def write_record(self, name: str, record: dict[str, Any]) -> None:
-        path = self.root / "runs" / f"{name}.json"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        remove_leftovers(path.parent)
-        _atomic_write(path, json.dumps(record).encode())
 
 
 def open_disk_cache(root: str | Path, max_bytes: int = 10 << 30) -> DiskCache | None:
@@ -367,7 +369,7 @@ def open_disk_cache(root: str | Path, max_bytes: int = 10 << 30) -> DiskCache | 
 MAX_JSON_BYTES = 64 << 20
 
 
-def _read_json(path: Path) -> Any:
+def read_json(path: Path) -> Any:
     """A JSON file of the cache, refused (ValueError) when oversized or nested too deeply."""
     with open(path, "rb") as handle:
         data = handle.read(MAX_JSON_BYTES + 1)
@@ -397,11 +399,6 @@ def _entry_from_meta(meta: Any) -> Entry:
     if not (isinstance(stored, list) and all(port in hashes for port in stored)):
         raise ValueError("entry's stored outputs malformed")
     return Entry(dict(hashes), {}, dict(files), list(notes), frozenset(stored))
-
-
-def _is_recipe_record(recipe: Any) -> bool:
-    return (isinstance(recipe, dict) and isinstance(recipe.get("key"), str)
-            and all(isinstance(recipe.get(part), dict) for part in ("params", "inputs", "files")))
 
 
 def _safe_hash(value: Any) -> str | None:

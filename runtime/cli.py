@@ -356,6 +356,7 @@ def package_version() -> str:
 
 def command_cache(args) -> int:
     from animsynth.runtime.cache import DiskCache
+    from animsynth.runtime.records import RunRecords
     from animsynth.runtime.session import default_cache_dir
 
     root = Path(args.cache) if args.cache else default_cache_dir()
@@ -372,6 +373,7 @@ def command_cache(args) -> int:
               f"(limit {cache.max_bytes / 2**30:.0f} GB, least recently used evicted)")
         return EXIT_OK
     removed = cache.clear()
+    RunRecords(root).clear()
     print(f"{root}: removed {removed} entries and the run records")
     return EXIT_OK
 

@@ -14,7 +14,19 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TextIO
 
-STATUSES = ("computed", "cached", "failed", "blocked")
+from animsynth.graph.enums import StrEnum
+
+
+class Status(StrEnum):
+    """How a node fared in a run; a :class:`NodeFinished` carries any but ``pending``."""
+
+    PENDING = "pending"    # not reached yet
+    COMPUTED = "computed"
+    CACHED = "cached"
+    FAILED = "failed"
+    BLOCKED = "blocked"    # an upstream node failed
+
+
 FIRST_RUN = "not run before"  # the reason of most computed nodes, not worth a word on screen
 
 
@@ -37,7 +49,7 @@ class NodeProgress:
 class NodeFinished:
     node_id: str
     type_id: str
-    status: str  # one of STATUSES
+    status: Status
     seconds: float
     key: str | None
     error: str | None = None
@@ -62,21 +74,21 @@ class RunRecorder:
 
     def report(self) -> dict:
         """The ``--report`` JSON: one record per node the run needed."""
-        return {"nodes": [{"id": e.node_id, "type": e.type_id, "status": e.status,
+        return {"nodes": [{"id": e.node_id, "type": e.type_id, "status": str(e.status),
                            "seconds": round(e.seconds, 6), "key": e.key,
                            "warnings": list(e.warnings),
                            **({"error": e.error} if e.error else {}),
                            **({"reason": e.reason} if e.reason else {})}
                           for e in self.finished.values()]}
 
-    def statuses(self) -> dict[str, str]:
+    def statuses(self) -> dict[str, Status]:
         return {node: e.status for node, e in self.finished.items()}
 
 
 class ProgressPrinter:
     """One line per finished node and a live progress line for long nodes, on a stream."""
 
-    SYMBOLS = {"computed": "+", "cached": "=", "failed": "!", "blocked": "x"}
+    SYMBOLS = {Status.COMPUTED: "+", Status.CACHED: "=", Status.FAILED: "!", Status.BLOCKED: "x"}
 
     def __init__(self, stream: TextIO = sys.stderr) -> None:
         self.stream = stream

@@ -12,9 +12,15 @@ recomputed on demand). Because keys are made of content hashes, a node that
 recomputes to the same output leaves every key downstream unchanged: that
 is early cutoff, and it needs no code of its own.
 
+The caches are two :class:`~animsynth.runtime.cache.Store` tiers: a computed
+node's entry goes to memory with all its values and, unless its cache policy
+says otherwise, to disk with those that may be stored (not ``memory_only``;
+the disk tier keeps what its codec can encode).
+
 The order comes from :mod:`animsynth.runtime.scheduler`; the run is one
 :class:`Execution` walking it. A failing node is recorded with its error,
-its descendants are ``blocked``, and independent branches go on.
+its descendants are ``blocked``, and independent branches go on. Statuses
+are :class:`~animsynth.runtime.events.Status` members.
 """
 
 from __future__ import annotations
@@ -29,19 +35,19 @@ from animsynth.graph.errors import NodeFailed, is_input_error
 from animsynth.graph.footprint import written_files
 from animsynth.graph.hashing import content_hash
 from animsynth.graph.model import Graph, NodeSpec
-from animsynth.graph.node import Context, Node
-from animsynth.runtime import codec, scheduler
-from animsynth.runtime.cache import DiskCache, Entry, MemoryCache
-from animsynth.runtime.events import Callback, NodeFinished, NodeProgress, NodeStarted
+from animsynth.graph.node import CachePolicy, Context, Node
+from animsynth.runtime import scheduler
+from animsynth.runtime.cache import Entry, Store
+from animsynth.runtime.events import Callback, NodeFinished, NodeProgress, NodeStarted, Status
 from animsynth.runtime.recipe import Recipe, cache_policy, compute_params
-from animsynth.runtime.resolver import CACHED, Resolver, not_kept_reason
+from animsynth.runtime.resolver import Decision, Resolver, not_kept_reason
 
 
 @dataclass
 class NodeState:
     """How one node fared in a run."""
 
-    status: str = "pending"
+    status: Status = Status.PENDING
     recipe: Recipe | None = None
     hashes: dict[str, str] = field(default_factory=dict)
     seconds: float = 0.0
@@ -54,9 +60,10 @@ class NodeState:
 
 class Execution:
     """One run of a graph against a memory cache, an optional disk cache and callbacks;
-    what to compute is the :class:`~animsynth.runtime.resolver.Resolver`'s decision."""
+    what to compute is the :class:`~animsynth.runtime.resolver.Resolver`'s decision.
+    The memory cache's owner starts its run (:meth:`MemoryCache.start_run`)."""
 
-    def __init__(self, graph: Graph, memory: MemoryCache, disk: DiskCache | None,
+    def __init__(self, graph: Graph, memory: Store, disk: Store | None,
                  callbacks: list[Callback], record: dict[str, Any] | None = None) -> None:
         self.graph = graph
         self.resolver = Resolver(graph, memory, disk, record or {})
@@ -73,18 +80,17 @@ class Execution:
 
     # -- the walk ---------------------------------------------------------------------
     def run(self, targets: list[str] | None = None) -> dict[str, NodeState]:
-        self.memory.start_run()
         needed = scheduler.needed_nodes(self.dag, targets)
         readers = scheduler.readers_left(self.dag, needed)
         kept = set(targets) if targets is not None else {n for n in needed if not readers[n]}
         for node_id in scheduler.execution_order(self.dag, needed):
             state = self.states.setdefault(node_id, NodeState())
-            if state.status != "pending":
+            if state.status != Status.PENDING:
                 continue  # recomputed on demand already
             failed = [u for u in scheduler.upstream(self.dag, node_id)
-                      if self.states[u].status in ("failed", "blocked")]
+                      if self.states[u].status in (Status.FAILED, Status.BLOCKED)]
             if failed:
-                self._finish(node_id, "blocked", 0.0,
+                self._finish(node_id, Status.BLOCKED, 0.0,
                              error=f"not run: upstream node '{failed[0]}' "
                                    f"{self.states[failed[0]].status}")
                 continue
@@ -92,7 +98,7 @@ class Execution:
                 self._visit(node_id)
             except NodeFailed as failure:
                 if failure.node_id != node_id:  # an upstream value had to be recomputed
-                    self._finish(node_id, "blocked", 0.0,
+                    self._finish(node_id, Status.BLOCKED, 0.0,
                                  error=f"not run: upstream node '{failure.node_id}' failed")
             self._release_inputs(node_id, readers, kept)
         return self.states
@@ -113,11 +119,11 @@ class Execution:
         except OSError as error:
             self._fail(node_id, error, start)
         state.recipe = verdict.recipe
-        if verdict.status == CACHED:
+        if verdict.status is Decision.CACHED:
             entry = verdict.entry
             state.hashes, state.warnings, state.files = entry.hashes, entry.warnings, entry.files
             state.stored = entry.stored
-            self._finish(node_id, "cached", time.perf_counter() - start)
+            self._finish(node_id, Status.CACHED, time.perf_counter() - start)
             return
         self._compute(node_id, reason=verdict.reason)
 
@@ -142,16 +148,16 @@ class Execution:
         port = port or registry.get(spec.type).default_output()
         state = self.states[node_id]
         key = state.recipe.key
-        entry = self.memory.get(key)  # a read: keeps the entry ahead in the eviction order
+        held = self.memory.load(key, state.hashes)  # a read: keeps it ahead in the eviction order
         if node_id in self.values:
             return self.values[node_id][port]
-        if entry is not None and port in entry.values:
-            self.values[node_id] = entry.values
-            return entry.values[port]
-        held = Entry(state.hashes, {}, state.files, state.warnings, state.stored)
-        if self.disk is not None and self.resolver.kept(node_id, held, port):
+        if held is not None and port in held:
+            self.values[node_id] = held
+            return held[port]
+        entry = Entry(state.hashes, {}, state.files, state.warnings, state.stored)
+        if self.disk is not None and self.resolver.kept(node_id, entry, port):
             start = time.perf_counter()
-            stored = self.disk.load_values(key, state.hashes)
+            stored = self.disk.load(key, state.hashes)
             if stored is not None and port in stored:
                 self.memory.put(key, Entry(state.hashes, stored, state.files, state.warnings,
                                            state.stored), seconds=time.perf_counter() - start)
@@ -188,15 +194,16 @@ class Execution:
             hashes = self._hashes(node_type, outputs, state.recipe.key)
         except Exception as error:  # noqa: BLE001 - every failure is reported on its node
             self._fail(node_id, error, start)
+        seconds = time.perf_counter() - start
         entry = Entry(hashes, outputs, self._written_files(node_type, state.recipe),
                       context.warnings)
-        self.memory.put(state.recipe.key, entry, seconds=time.perf_counter() - start)
-        if self.disk is not None and cache_policy(spec, node_type) == "default":
-            self._store(node_type, state.recipe.key, entry)
+        if self.disk is not None and cache_policy(spec, node_type) is CachePolicy.DEFAULT:
+            entry.stored = self._store(node_type, state.recipe.key, entry, seconds)
+        self.memory.put(state.recipe.key, entry, seconds)
         state.hashes, state.warnings, state.files = hashes, context.warnings, entry.files
         state.stored = entry.stored
         self.values[node_id] = outputs
-        self._finish(node_id, "computed", time.perf_counter() - start, reason=reason)
+        self._finish(node_id, Status.COMPUTED, time.perf_counter() - start, reason=reason)
 
     @staticmethod
     def _outputs(node_type: type[Node], result: Any) -> dict[str, Any]:
@@ -233,22 +240,18 @@ class Execution:
                 files[written] = [stat.st_size, stat.st_mtime_ns]
         return files
 
-    def _store(self, node_type: type[Node], key: str, entry: Entry) -> None:
+    def _store(self, node_type: type[Node], key: str, entry: Entry,
+               seconds: float) -> frozenset[str]:
+        """Put a computed entry on disk without its ``memory_only`` outputs; the outputs
+        stored (none when the folder cannot be written)."""
         storable = {p: v for p, v in entry.values.items()
                     if not node_type.outputs[p].memory_only}
         try:
-            self.disk.put(key, entry, storable)
-        except codec.NotSerializable:
-            kept = {}
-            for port, value in storable.items():
-                try:
-                    codec.dumps(value)
-                    kept[port] = value
-                except codec.NotSerializable:
-                    pass
-            self.disk.put(key, entry, kept)
+            return self.disk.put(key, Entry(entry.hashes, storable, entry.files, entry.warnings),
+                                 seconds)
         except OSError:
-            pass  # a full or vanished cache folder costs a recomputation later, not this run
+            # A full or vanished cache folder costs a recomputation later, not this run.
+            return frozenset()
 
     # -- outcomes ---------------------------------------------------------------------
     def _fail(self, node_id: str, error: BaseException, start: float) -> NoReturn:
@@ -256,11 +259,11 @@ class Execution:
         bad_input = is_input_error(error)
         failure = NodeFailed(node_id, spec.type, error, bad_input)
         self.states[node_id].error = failure
-        self._finish(node_id, "failed", time.perf_counter() - start,
+        self._finish(node_id, Status.FAILED, time.perf_counter() - start,
                      error=str(error) or type(error).__name__)
         raise failure from error
 
-    def _finish(self, node_id: str, status: str, seconds: float, error: str | None = None,
+    def _finish(self, node_id: str, status: Status, seconds: float, error: str | None = None,
                 reason: str = "") -> None:
         state = self.states[node_id]
         state.status, state.seconds, state.reason = status, seconds, reason
@@ -271,5 +274,5 @@ class Execution:
     def records(self) -> dict[str, dict[str, Any]]:
         """Each resolved node's recipe, for a later ``plan`` to explain what changed."""
         return {node_id: state.recipe.record() for node_id, state in self.states.items()
-                if state.recipe is not None and state.status in ("computed", "cached")}
+                if state.recipe is not None and state.status in (Status.COMPUTED, Status.CACHED)}
 

@@ -13,7 +13,7 @@ from typing import Any
 
 from animsynth.graph.hashing import file_hash, recipe_key
 from animsynth.graph.model import Graph, NodeSpec
-from animsynth.graph.node import Node
+from animsynth.graph.node import CachePolicy, Node
 
 
 @dataclass(frozen=True)
@@ -67,5 +67,12 @@ def recipe_of(spec: NodeSpec, node_type: type[Node], graph: Graph,
     return Recipe(key, params, input_hashes, files)
 
 
-def cache_policy(spec: NodeSpec, node_type: type[Node]) -> str:
-    return spec.cache or node_type.cache
+def cache_policy(spec: NodeSpec, node_type: type[Node]) -> CachePolicy:
+    """The node's cache policy: the graph's, else its type's.
+
+    Raises
+    ------
+    ValueError
+        an unknown policy (validation reports it first, with its location).
+    """
+    return CachePolicy.parse(spec.cache or node_type.cache, f"node '{spec.id}': cache")

@@ -4,8 +4,9 @@
 :class:`Resolver`, so what a plan says is what a run does:
 
 - :meth:`Resolver.resolve` takes a node and the content hashes of its inputs,
-  makes the node's recipe key and looks it up: a usable entry (its outputs
-  all there, the files it wrote unchanged) makes the node ``cached``;
+  makes the node's recipe key and looks it up in the memory tier, then the
+  disk tier (both a :class:`~animsynth.runtime.cache.Store`): a usable entry (its
+  outputs all there, the files it wrote unchanged) makes the node ``cached``;
   anything else ``recompute``, with the reason (a parameter changed, an input
   changed, its file changed, it never ran, its entry is gone, a file it
   wrote is missing). A node whose inputs are not known yet (an upstream node
@@ -18,6 +19,7 @@
   :func:`not_kept_reason`.
 
 The resolver reads the caches but never writes them, and computes nothing.
+Its verdicts are :class:`Decision` members, strings in JSON (``plan --json``).
 """
 
 from __future__ import annotations
@@ -26,13 +28,24 @@ from dataclasses import dataclass
 from typing import Any
 
 from animsynth.graph import registry
+from animsynth.graph.enums import StrEnum
 from animsynth.graph.model import Graph, NodeSpec
-from animsynth.graph.node import Node
-from animsynth.runtime.cache import DiskCache, Entry, MemoryCache
+from animsynth.graph.node import CachePolicy, Node
+from animsynth.runtime.cache import Entry, Store
 from animsynth.runtime.events import FIRST_RUN
 from animsynth.runtime.recipe import Recipe, cache_policy, recipe_of
 
-CACHED, RECOMPUTE, DEPENDS = "cached", "recompute", "depends"
+
+class Decision(StrEnum):
+    """What a run does with a node (``plan --json``'s ``verdict``)."""
+
+    CACHED = "cached"
+    RECOMPUTE = "recompute"
+    DEPENDS = "depends"  # an input recomputes: cached again only if it comes out the same
+
+
+# The names of the verdicts before :class:`Decision`, which runtime/distributed.py imports.
+CACHED, RECOMPUTE, DEPENDS = Decision.CACHED, Decision.RECOMPUTE, Decision.DEPENDS
 
 
 @dataclass(frozen=True)
@@ -40,7 +53,7 @@ class Verdict:
     """What a run will do with a node: ``status`` (cached | recompute), the node's
     recipe, the cache entry found (usable when cached), and why."""
 
-    status: str
+    status: Decision
     recipe: Recipe
     entry: Entry | None
     reason: str
@@ -50,7 +63,7 @@ class Resolver:
     """Decides, node by node, against a memory cache, an optional disk cache and the
     record of the graph's last run (the recipes ``plan`` compares with)."""
 
-    def __init__(self, graph: Graph, memory: MemoryCache, disk: DiskCache | None,
+    def __init__(self, graph: Graph, memory: Store, disk: Store | None,
                  record: dict[str, Any]) -> None:
         self.graph = graph
         self.memory = memory
@@ -69,15 +82,15 @@ class Resolver:
         node_type = registry.get(spec.type)
         recipe = recipe_of(spec, node_type, self.graph, input_hashes)
         entry = None
-        if cache_policy(spec, node_type) != "always":
-            entry = self.memory.peek(recipe.key)  # hashes only; values are read later
+        if cache_policy(spec, node_type) is not CachePolicy.ALWAYS:
+            entry = self.memory.get(recipe.key)  # a lookup; values are read later
             if entry is None and self.disk is not None:
                 entry = self.disk.get(recipe.key)
             if entry is not None and set(entry.hashes) != set(node_type.outputs):
                 entry = None  # an entry of another version of the node, or damaged
             if entry is not None and entry.files_intact():
-                return Verdict(CACHED, recipe, entry, "same recipe as a cached run")
-        return Verdict(RECOMPUTE, recipe, entry,
+                return Verdict(Decision.CACHED, recipe, entry, "same recipe as a cached run")
+        return Verdict(Decision.RECOMPUTE, recipe, entry,
                        why(recipe, self.record.get(node_id), spec, node_type, entry))
 
     def kept(self, node_id: str, entry: Entry, port: str) -> bool:
@@ -98,8 +111,8 @@ def not_kept_reason(reader: str) -> str:
 def why(recipe: Recipe, previous: dict[str, Any] | None, spec: NodeSpec,
         node_type: type[Node], entry: Entry | None) -> str:
     """Why a node recomputes: what differs from the recipe recorded at its last run."""
-    if cache_policy(spec, node_type) == "always":
-        return "cache policy 'always'"
+    if cache_policy(spec, node_type) is CachePolicy.ALWAYS:
+        return f"cache policy '{CachePolicy.ALWAYS}'"
     if entry is not None:
         return "a file it wrote is missing or was changed"
     if previous is None:

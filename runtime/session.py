@@ -5,7 +5,7 @@ change a parameter, run again, and only what is downstream of the change
 computes, because the memory cache (factorizations included) stays between
 runs and the disk cache between processes.
 
->>> import animsynth.nodes                                    # fills the catalog
+>>> import animsynth.nodes.steps                              # fills the catalog
 >>> from animsynth.graph import Graph
 >>> g = Graph()
 >>> bird = g.add("bird", "creature", kind="bird", triangles=2000, frames=2)
@@ -21,7 +21,7 @@ runs and the disk cache between processes.
 
 :func:`plan` answers "what would run, and why" without computing
 anything, by comparing each node's recipe with the one recorded at the
-graph's last run.
+graph's last run (:mod:`animsynth.runtime.records`, beside the disk cache).
 """
 
 from __future__ import annotations
@@ -39,11 +39,12 @@ from animsynth.graph.hashing import content_hash
 from animsynth.graph.model import Graph, NodeSpec, OutputRef
 from animsynth.graph.validate import graph_problems
 from animsynth.runtime import scheduler
-from animsynth.runtime.cache import DiskCache, MemoryCache, open_disk_cache
-from animsynth.runtime.events import Callback, RunRecorder
+from animsynth.runtime.cache import DiskCache, MemoryCache, Store, open_disk_cache
+from animsynth.runtime.events import Callback, RunRecorder, Status
 from animsynth.runtime.executor import Execution, NodeState
 from animsynth.runtime.memory import prefer_small_pages
-from animsynth.runtime.resolver import CACHED, DEPENDS, RECOMPUTE, Resolver, not_kept_reason
+from animsynth.runtime.records import RunRecords
+from animsynth.runtime.resolver import Decision, Resolver, not_kept_reason
 
 
 def default_cache_dir() -> Path | None:
@@ -68,7 +69,7 @@ class RunResult:
         self.report = recorder.report()
 
     @property
-    def statuses(self) -> dict[str, str]:
+    def statuses(self) -> dict[str, Status]:
         return {node: state.status for node, state in self.states.items()}
 
     @property
@@ -77,12 +78,12 @@ class RunResult:
 
     @property
     def ok(self) -> bool:
-        return all(s.status in ("computed", "cached") for s in self.states.values())
+        return all(s.status in (Status.COMPUTED, Status.CACHED) for s in self.states.values())
 
     def __getitem__(self, reference: str) -> Any:
         ref = OutputRef.parse(reference)
         state = self.states.get(ref.node)
-        if state is None or state.status not in ("computed", "cached"):
+        if state is None or state.status not in (Status.COMPUTED, Status.CACHED):
             status = "not part of this run" if state is None else state.status
             raise KeyError(f"no value for {reference!r}: the node is {status}")
         return self._execution.value(ref.node, ref.port)
@@ -98,8 +99,8 @@ class Session:
         False for no disk cache.
     memory_bytes, disk_bytes : size limits of the two caches.
     callbacks : called with every event of every run.
-    name : identifies the graph in the disk cache's run records (used by
-        ``plan``); by default the graph's folder.
+    name : identifies the graph in the run records kept beside the disk cache
+        (used by ``plan``); by default the graph's folder.
     """
 
     def __init__(self, graph: Graph, cache_dir: str | Path | None | bool = None,
@@ -114,9 +115,10 @@ class Session:
                           "(set ANIMSYNTH_CACHE or --cache DIR to keep results)", RuntimeWarning,
                           stacklevel=2)
         self.disk: DiskCache | None = None if root is None else open_disk_cache(root, disk_bytes)
+        self.records = None if self.disk is None else RunRecords(self.disk.root)
         self.callbacks = list(callbacks)
         self.name = content_hash(name or str(Path(graph.base_dir).resolve()))
-        self._record: dict[str, Any] = self.disk.read_record(self.name) if self.disk else {}
+        self._record: dict[str, Any] = self.records.read(self.name) if self.records else {}
 
     def set(self, node_id: str, param: str, value: Any) -> None:
         """Set a parameter of a node (checked at once; see :meth:`Graph.set`)."""
@@ -135,13 +137,14 @@ class Session:
         if problems:
             raise GraphError(problems)
         recorder = RunRecorder()
+        self.memory.start_run()
         execution = Execution(self.graph, self.memory, self.disk,
                               [recorder, *self.callbacks, *callbacks], self._record)
         execution.run(targets)
         self._record.update(execution.records())
-        if self.disk is not None:
+        if self.disk is not None and self.records is not None:
             try:
-                self.disk.write_record(self.name, self._record)
+                self.records.write(self.name, self._record)
                 self.disk.trim()
             except OSError:
                 pass  # the record only serves explanations; the run itself succeeded
@@ -159,12 +162,12 @@ class PlanItem:
 
     node_id: str
     type_id: str
-    status: str
+    status: Decision
     reason: str
     warnings: tuple[str, ...] = ()
 
 
-def plan(graph: Graph, memory: MemoryCache, disk: DiskCache | None,
+def plan(graph: Graph, memory: Store, disk: Store | None,
          record: dict[str, Any], targets: list[str] | None = None) -> list[PlanItem]:
     """The plan of a run of ``graph`` against these caches (see :class:`PlanItem`): the
     resolver's verdicts, the same a run acts on, without computing anything.
@@ -186,20 +189,20 @@ def plan(graph: Graph, memory: MemoryCache, disk: DiskCache | None,
         spec = graph.nodes[node_id]
         unknown = [ref for _, ref in spec.input_refs() if ref.node not in hashes]
         if unknown:
-            items.append(PlanItem(node_id, spec.type, DEPENDS,
+            items.append(PlanItem(node_id, spec.type, Decision.DEPENDS,
                                   f"input from '{unknown[0].node}', which recomputes"))
             continue
         try:
             verdict = resolver.resolve(node_id, _input_hashes(graph, spec, hashes))
         except OSError as error:
-            items.append(PlanItem(node_id, spec.type, RECOMPUTE, f"would fail: {error}"))
+            items.append(PlanItem(node_id, spec.type, Decision.RECOMPUTE, f"would fail: {error}"))
             continue
-        if verdict.status == CACHED:
+        if verdict.status is Decision.CACHED:
             hashes[node_id], entries[node_id] = verdict.entry.hashes, verdict.entry
-            items.append(PlanItem(node_id, spec.type, CACHED, verdict.reason,
+            items.append(PlanItem(node_id, spec.type, Decision.CACHED, verdict.reason,
                                   tuple(verdict.entry.warnings)))
         else:
-            items.append(PlanItem(node_id, spec.type, RECOMPUTE, verdict.reason))
+            items.append(PlanItem(node_id, spec.type, Decision.RECOMPUTE, verdict.reason))
     return _recomputed_on_demand(graph, items, entries, resolver)
 
 
@@ -224,14 +227,14 @@ def _recomputed_on_demand(graph: Graph, items: list[PlanItem], cached: dict[str,
     # Readers come after what they read, so walking backwards settles each node
     # before the nodes it reads are looked at.
     for reader in reversed(items):  # items changes in place, only at inputs not yet reached
-        if reader.status == CACHED:
+        if reader.status is Decision.CACHED:
             continue
         for _, ref in graph.nodes[reader.node_id].input_refs():
             index = by_node.get(ref.node)
-            if index is None or items[index].status != CACHED:
+            if index is None or items[index].status is not Decision.CACHED:
                 continue
             port = ref.port or registry.get(graph.nodes[ref.node].type).default_output()
             if not resolver.kept(ref.node, cached[ref.node], port):
-                items[index] = PlanItem(ref.node, items[index].type_id, RECOMPUTE,
+                items[index] = PlanItem(ref.node, items[index].type_id, Decision.RECOMPUTE,
                                         not_kept_reason(reader.node_id))
     return items

@@ -128,6 +128,24 @@ def test_failing_node_exit_codes(graph_file, tmp_path):
     assert bug.returncode == 1 and "RuntimeError: a bug" in bug.stderr
 
 
+def test_report_and_plan_json_carry_the_statuses_as_plain_strings(graph_file, tmp_path):
+    spec = json.loads(graph_file.read_text())
+    spec["nodes"]["bad"] = {"type": "toy_fail", "inputs": {"x": "a"}}
+    spec["nodes"]["save"]["inputs"]["x"] = "bad"
+    graph_file.write_text(json.dumps(spec))
+    animsynth("run", "g.json", "--cache", "cache", "--report", "r.json", "-q", cwd=tmp_path)
+    text = (tmp_path / "r.json").read_text()
+    for status in ("computed", "failed", "blocked"):
+        assert f'"status": "{status}"' in text
+    animsynth("run", "g.json", "--cache", "cache", "--report", "r.json", "-q", cwd=tmp_path)
+    assert '"status": "cached"' in (tmp_path / "r.json").read_text()
+    plan = animsynth("plan", "g.json", "--cache", "cache", "--json", "--set", "a.value=[0]",
+                     cwd=tmp_path)
+    verdicts = {n["id"]: n["verdict"] for n in json.loads(plan.stdout)["nodes"]}
+    assert verdicts["a"] == "recompute" and verdicts["s"] == "depends" and verdicts["c"] == "cached"
+    assert '"verdict": "recompute"' in plan.stdout
+
+
 def test_plan_in_a_new_process_says_why(graph_file, tmp_path):
     report(tmp_path)
     result = animsynth("plan", "g.json", "--cache", "cache", "--set", "b.value=[0,0]",

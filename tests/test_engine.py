@@ -215,6 +215,36 @@ def test_cache_policy_always_and_never_store(tmp_path):
     assert session.run().statuses == {"a": "computed", "b": "cached"}  # early cutoff, memory
 
 
+def test_statuses_and_policies_are_enum_members_that_are_their_strings(tmp_path):
+    from animsynth.graph.node import CachePolicy
+    from animsynth.runtime import Decision, Status
+
+    g = Graph(tmp_path)
+    g.add("a", "toy_const", value=[1.0], cache=CachePolicy.NEVER_STORE)
+    session = Session(g, cache_dir=tmp_path / "cache")
+    (status,) = session.run().statuses.values()
+    assert status is Status.COMPUTED and status == "computed" and f"{status:<9}|" == "computed |"
+    assert session.plan()[0].status is Decision.CACHED
+    assert json.dumps([Status.BLOCKED, Decision.DEPENDS, CachePolicy.ALWAYS]) == (
+        '["blocked", "depends", "always"]')
+    assert g.to_json()["nodes"]["a"]["cache"] == "never_store"
+
+
+def test_an_unknown_cache_policy_is_an_error_naming_the_policies(tmp_path):
+    from animsynth.graph import registry
+    from animsynth.graph.model import NodeSpec
+    from animsynth.graph.node import CachePolicy
+    from animsynth.runtime.recipe import cache_policy
+
+    with pytest.raises(GraphError, match=r"nodes.a.cache: must be one of "
+                                         r"\['default', 'always', 'never_store'\]"):
+        Graph(tmp_path).add("a", "toy_const", value=[1.0], cache="sometimes")
+    node_type = registry.get("toy_const")
+    assert cache_policy(NodeSpec("a", "toy_const", cache="always"), node_type) is CachePolicy.ALWAYS
+    with pytest.raises(ValueError, match="node 'a': cache must be one of .* not 'sometimes'"):
+        cache_policy(NodeSpec("a", "toy_const", cache="sometimes"), node_type)
+
+
 def test_many_input_ports_keep_their_order_and_multiple_outputs_are_addressable(tmp_path):
     g = Graph(tmp_path)
     a = g.add("a", "toy_const", value=[1.0, -2.0])
@@ -379,13 +409,14 @@ def test_memory_cache_evicts_stale_values_then_the_cheapest_to_make_again_per_by
     cache.put("blend", entry(1_000_000), seconds=0.001)
     # The next run reads the factorization and the mapped gradients, and replaces the blend.
     cache.start_run()
-    cache.get("factorization"), cache.get("mapped")
-    cache.peek("blend")  # a lookup of hashes is not a read
+    cache.load("factorization", {"out": "h"}), cache.load("mapped", {"out": "h"})
+    cache.get("blend")  # a lookup of hashes is not a read
     cache.put("new_blend", entry(1_000_000), seconds=0.001)
     held = {k for k in ("factorization", "mapped", "blend", "new_blend") if k in cache}
     assert held == {"factorization", "mapped", "new_blend"}
     # The evicted entry keeps its hashes; its values are gone.
-    assert cache.peek("blend").hashes == {"out": "h"} and not cache.peek("blend").values
+    assert cache.get("blend").hashes == {"out": "h"} and not cache.get("blend").values
+    assert cache.load("blend", {"out": "h"}) is None
     # Among values the current run has read, the least recently read goes first.
     cache.put("another", entry(1_000_000), seconds=10.0)
     assert "factorization" not in cache and {"mapped", "new_blend", "another"} <= set(

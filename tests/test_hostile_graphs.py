@@ -223,7 +223,7 @@ def cache_with_an_entry(root: Path) -> tuple[DiskCache, str, dict]:
     values = {"y": np.arange(6.0).reshape(2, 3), "n": [1, 2.5, "x"]}
     from animsynth.graph.hashing import content_hash
 
-    cache.put(key, Entry({p: content_hash(v) for p, v in values.items()}), values)
+    cache.put(key, Entry({p: content_hash(v) for p, v in values.items()}, values))
     return cache, key, values
 
 
@@ -249,7 +249,7 @@ def test_damaged_cache_entries_are_discarded_never_a_traceback(tmp_path):
         target.write_bytes(bytes(blob))
         with time_limit(CASE_LIMIT_S):
             entry = cache.get(key)
-            loaded = None if entry is None else cache.load_values(key, entry.hashes)
+            loaded = None if entry is None else cache.load(key, entry.hashes)
         if loaded is not None:  # whatever survives must be exactly what was stored
             np.testing.assert_array_equal(loaded["y"], values["y"])
             assert loaded["n"] == values["n"]
