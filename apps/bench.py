@@ -181,7 +181,7 @@ def studio_edits(graph: Graph, scribbles: list, memory: int,
     counted.
     """
     from animsynth.apps.studio import StudioModel
-    from animsynth.apps.studio.picking import brush_faces
+    from animsynth.nodes.kernels.picking import brush_faces
 
     model = StudioModel(Session(graph.copy(), cache_dir=False, memory_bytes=memory))
     model.run()

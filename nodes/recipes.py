@@ -27,8 +27,10 @@ from typing import Any
 from animsynth.graph.model import Graph, NodeSpec, OutputRef
 from animsynth.nodes.kernels.layering import LayerMode, layer_mode
 from animsynth.nodes.steps.correspondence import Correspondence, MapGradients
+from animsynth.nodes.steps.creatures import CreatureMarkersNode, CreatureNode
 from animsynth.nodes.steps.gradients import Gradients
 from animsynth.nodes.steps.indicator import Indicator
+from animsynth.nodes.steps.io import LoadMarkers, SaveAnimation
 from animsynth.nodes.steps.layers import Blend, Compound
 from animsynth.nodes.steps.partition import PartitionNode
 from animsynth.nodes.steps.pose import Pose
@@ -38,9 +40,15 @@ from animsynth.nodes.steps.warp import Warp
 from animsynth.nodes.steps.weights import BlendSystem, BlendWeights
 
 SCRIBBLE_TYPE = Scribble.type_id
+SELECT_TYPE = Select.type_id
+BLEND_WEIGHTS_TYPE = BlendWeights.type_id
 POSE_TYPE = Pose.type_id
 TRANSFER_TYPE = Transfer.type_id
 LAYER_TYPES = (Blend.type_id, Compound.type_id)
+CREATURE_TYPE = CreatureNode.type_id
+CREATURE_MARKERS_TYPE = CreatureMarkersNode.type_id
+LOAD_MARKERS_TYPE = LoadMarkers.type_id
+SAVE_ANIMATION_TYPE = SaveAnimation.type_id
 
 LAYER_SUFFIXES = ("gradients", "indicator", "warp", "correspondence", "mapped", "partition",
                   "scribble", "selection", "blend_system", "weights")

@@ -40,7 +40,7 @@ from animsynth.runtime import scheduler
 from animsynth.runtime.cache import Entry, Store
 from animsynth.runtime.events import Callback, NodeFinished, NodeProgress, NodeStarted, Status
 from animsynth.runtime.recipe import Recipe, cache_policy, compute_params
-from animsynth.runtime.resolver import Decision, Resolver, not_kept_reason
+from animsynth.runtime.resolver import Decision, Resolver, Verdict, not_kept_reason
 
 
 @dataclass
@@ -112,6 +112,19 @@ class Execution:
                 self.values.pop(upstream, None)
 
     def _visit(self, node_id: str) -> None:
+        verdict = self.decide(node_id)
+        if verdict.status is not Decision.CACHED:
+            self.compute(node_id, reason=verdict.reason)
+
+    def decide(self, node_id: str) -> Verdict:
+        """The resolver's verdict on a node whose inputs have run; a cached node is
+        finished here (its entry's hashes key the nodes downstream).
+
+        Raises
+        ------
+        NodeFailed
+            its files cannot be read to key it.
+        """
         start = time.perf_counter()
         state = self.states[node_id]
         try:
@@ -124,8 +137,7 @@ class Execution:
             state.hashes, state.warnings, state.files = entry.hashes, entry.warnings, entry.files
             state.stored = entry.stored
             self._finish(node_id, Status.CACHED, time.perf_counter() - start)
-            return
-        self._compute(node_id, reason=verdict.reason)
+        return verdict
 
     def _input_hashes(self, spec: NodeSpec) -> dict[str, Any]:
         node_type = registry.get(spec.type)
@@ -163,7 +175,7 @@ class Execution:
                                            state.stored), seconds=time.perf_counter() - start)
                 self.values[node_id] = stored
                 return stored[port]
-        self._compute(node_id, reason=not_kept_reason(reader))
+        self.compute(node_id, reason=not_kept_reason(reader))
         return self.values[node_id][port]
 
     def _input_values(self, spec: NodeSpec) -> dict[str, Any]:
@@ -178,7 +190,15 @@ class Execution:
         return values
 
     # -- computing --------------------------------------------------------------------
-    def _compute(self, node_id: str, reason: str = "") -> None:
+    def compute(self, node_id: str, reason: str = "") -> None:
+        """Compute a node, loading (or computing) its input values first; ``reason`` is
+        why, as the report gives it.
+
+        Raises
+        ------
+        NodeFailed
+            it, or an upstream node it had to recompute, failed.
+        """
         spec = self.graph.nodes[node_id]
         node_type = registry.get(spec.type)
         state = self.states[node_id]

@@ -26,9 +26,10 @@ graph's last run (:mod:`animsynth.runtime.records`, beside the disk cache).
 
 from __future__ import annotations
 
+import copy
 import os
 import warnings
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -46,6 +47,8 @@ from animsynth.runtime.memory import prefer_small_pages
 from animsynth.runtime.records import RunRecords
 from animsynth.runtime.resolver import Decision, Resolver, not_kept_reason
 
+Backend = Callable[..., Execution]
+"""Makes a run's execution from (graph, memory, disk, callbacks, record)."""
 
 def default_cache_dir() -> Path | None:
     """``$ANIMSYNTH_CACHE``, else the per-user cache folder of this platform; None when
@@ -101,13 +104,18 @@ class Session:
     callbacks : called with every event of every run.
     name : identifies the graph in the run records kept beside the disk cache
         (used by ``plan``); by default the graph's folder.
+    backend : makes each run's execution: the local
+        :class:`~animsynth.runtime.executor.Execution` by default, or
+        :class:`~animsynth.runtime.distributed.DaskBackend`.
     """
 
     def __init__(self, graph: Graph, cache_dir: str | Path | None | bool = None,
                  memory_bytes: int = 1 << 30, disk_bytes: int = 10 << 30,
-                 callbacks: Iterable[Callback] = (), name: str | None = None) -> None:
+                 callbacks: Iterable[Callback] = (), name: str | None = None,
+                 backend: Backend | None = None) -> None:
         prefer_small_pages()
         self.graph = graph
+        self.backend: Backend = backend or Execution
         self.memory = MemoryCache(memory_bytes)
         root = None if cache_dir is False else cache_dir or default_cache_dir()
         if cache_dir is not False and root is None:
@@ -133,14 +141,30 @@ class Session:
         GraphError
             the graph is invalid; nothing runs.
         """
+        execution, recorder = self.start(callbacks)
+        execution.run(targets)
+        return self.finish(execution, recorder)
+
+    def start(self, callbacks: Iterable[Callback] = ()) -> tuple[Execution, RunRecorder]:
+        """The execution of a run, not started, and its recorder; :meth:`run` is
+        ``start``, ``execution.run(targets)``, :meth:`finish` (a sweep interleaves them).
+
+        Raises
+        ------
+        GraphError
+            the graph is invalid.
+        """
         problems = graph_problems(self.graph)
         if problems:
             raise GraphError(problems)
         recorder = RunRecorder()
         self.memory.start_run()
-        execution = Execution(self.graph, self.memory, self.disk,
-                              [recorder, *self.callbacks, *callbacks], self._record)
-        execution.run(targets)
+        execution = self.backend(self.graph, self.memory, self.disk,
+                                 [recorder, *self.callbacks, *callbacks], self._record)
+        return execution, recorder
+
+    def finish(self, execution: Execution, recorder: RunRecorder) -> RunResult:
+        """Keep a finished execution's records (for ``plan``) and give its result."""
         self._record.update(execution.records())
         if self.disk is not None and self.records is not None:
             try:
@@ -149,6 +173,14 @@ class Session:
             except OSError:
                 pass  # the record only serves explanations; the run itself succeeded
         return RunResult(execution, recorder)
+
+    def fork(self, graph: Graph, name: str) -> Session:
+        """A session of another graph on this one's caches (memory and disk) and backend:
+        the variants of a sweep, which compute what they share once."""
+        other = copy.copy(self)
+        other.graph, other.name = graph, content_hash(name)
+        other._record = self.records.read(other.name) if self.records else {}
+        return other
 
     def plan(self, targets: list[str] | None = None) -> list[PlanItem]:
         """What a run would do, node by node, and why; computes nothing."""

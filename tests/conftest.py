@@ -28,3 +28,26 @@ def pytest_terminal_summary(terminalreporter):
     hostile = sys.modules.get("hostile")
     for line in getattr(hostile, "SUMMARY_LINES", []):
         terminalreporter.write_line(line)
+
+
+@pytest.fixture(scope="session")
+def studio_template(tmp_path_factory):
+    """One run of the studio over monster.json that the studio tests fork from (see
+    tests/studiotools.py); no test edits it."""
+    from studiotools import monster_model
+
+    from animsynth.runtime.cli import load_plugins
+
+    load_plugins()
+    return monster_model(tmp_path_factory.mktemp("studio-template"))
+
+
+@pytest.fixture
+def studio(studio_template, tmp_path):
+    """A studio model of this test's own over a fresh copy of monster.json in ``tmp_path``,
+    its caches forked from the template run (it starts in milliseconds, not seconds)."""
+    from studiotools import monster_model
+
+    before = studio_template.graph.to_json()
+    yield monster_model(tmp_path, studio_template)
+    assert studio_template.graph.to_json() == before, "a test edited the template"

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
+from partitiontools import tube_partition
 from synthetic import face_like
-from test_partition import tube_partition
 
 from animsynth.nodes.kernels.errors import InvalidInput
 from animsynth.nodes.kernels.linalg import SPDSolver

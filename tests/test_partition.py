@@ -1,17 +1,8 @@
 import numpy as np
 import scipy.sparse as sp
-from synthetic import bending_tube
+from partitiontools import tube_partition
 
-from animsynth.nodes.kernels.gradients import deformation_gradients
-from animsynth.nodes.kernels.indicator import flexibility
 from animsynth.nodes.kernels.partition import stiff_parts, target_flexibility
-
-
-def tube_partition():
-    tube = bending_tube()
-    mesh = tube.animation.reference
-    flex = flexibility(deformation_gradients(mesh.vertices, mesh.faces, tube.animation.frames), mesh.faces)
-    return tube, stiff_parts(mesh.faces, flex)
 
 
 def test_tube_splits_into_two_stiff_halves_and_a_flexible_band():

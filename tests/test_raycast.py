@@ -10,14 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from animsynth.apps.studio.picking import (
-    View,
-    face_centroids,
-    pick_face,
-    pick_faces,
-    rectangle_faces,
-    stroke_faces,
-)
+from animsynth.nodes.kernels.camera import camera_at
+from animsynth.nodes.kernels.mesh import face_centroids
+from animsynth.nodes.kernels.picking import pick_face, pick_faces, rectangle_faces, stroke_faces
 from animsynth.nodes.kernels.raycast import MISS, Scene, hit_points
 
 
@@ -91,7 +86,7 @@ def test_a_rectangle_takes_a_face_seen_past_a_silhouette_and_leaves_one_just_hid
              for i in range(n) for j in range(n)]
     grid_faces = np.array([t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))])
     eye = np.array([0.5, 0.5, 4.0])
-    view = View(eye, np.diag([1.0, -1.0, -1.0]), np.radians(40), 1.0)
+    camera = camera_at(eye, np.diag([1.0, -1.0, -1.0]), 40.0, 100, 100)
     centroids = face_centroids(grid, grid_faces)
     target = int(np.argmin(np.linalg.norm(centroids - [0.62, 0.5, 0], axis=1)))
     crossing = eye + (centroids[target] - eye) * (eye[2] - 0.5) / eye[2]  # the ray at z = 0.5
@@ -99,7 +94,7 @@ def test_a_rectangle_takes_a_face_seen_past_a_silhouette_and_leaves_one_just_hid
         strip, strip_faces = square(-1.0, crossing[0] + shift, -1.0, 2.0, 0.5)
         vertices = np.vstack([grid, strip])
         faces = np.vstack([grid_faces, strip_faces + len(grid)])
-        taken = set(rectangle_faces(vertices, faces, view, [0, 0], [1, 1]))
+        taken = set(rectangle_faces(vertices, faces, camera, [0, 0], [100, 100]))
         assert (target in taken) == seen
         # Every back face is taken exactly when the ray to its centroid passes the strip.
         rays = centroids - eye

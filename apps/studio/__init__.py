@@ -11,7 +11,6 @@ recomputed and how long they took.
 
 The package has these parts:
 
-- :mod:`.picking`: rays, the brush, rectangles and the camera, on plain arrays;
 - :mod:`.overlays`: face labels and their colours;
 - :mod:`.layers`: reading layers out of a graph and rewriting it;
 - :mod:`.model`: :class:`StudioModel`, the studio without a browser, which
@@ -19,10 +18,16 @@ The package has these parts:
 - :mod:`.app`: :class:`StudioApp`, the viser wiring. viser is imported only
   there, so the engine does not need it.
 
-Like the rest of ``runtime/`` this imports no geometry: node values are used
-through their attributes (a mesh's ``vertices``/``faces``, an animation's
-``frames``/``fps``, a partition's ``parts``/``flexibility``), port types are
-compared by name, and nodes are built by type id.
+The studio is an application on top of the engine and the nodes: it writes
+no geometry of its own. Rays, the brush and rectangles are the kernels of
+:mod:`animsynth.nodes.kernels.picking`, the browser's camera a
+:class:`animsynth.nodes.kernels.camera.Camera`, a source's frame on screen
+the layer nodes' timing (:func:`animsynth.nodes.kernels.layering.layer_times`),
+and the nodes it adds are named by the type ids and built by the chains of
+:mod:`animsynth.nodes.recipes`. It never imports ``animsynth.nodes.steps``:
+node values are used through their attributes (a mesh's
+``vertices``/``faces``, a partition's ``parts``/``flexibility``) and port
+types are compared by name.
 """
 
 from animsynth.apps.studio.app import StudioApp, serve
@@ -39,7 +44,6 @@ from animsynth.apps.studio.model import (
     StudioModel,
     describe_run,
     inside_folder,
-    layer_frame,
     painted,
     scribble_changes,
 )
@@ -53,22 +57,10 @@ from animsynth.apps.studio.overlays import (
     part_labels,
     relative,
 )
-from animsynth.apps.studio.picking import (
-    View,
-    brush_faces,
-    face_centroids,
-    nearest_corner,
-    pick_face,
-    quaternion_matrix,
-    rectangle_faces,
-    screen_turn,
-    stroke_faces,
-)
 
 __all__ = [
     "StudioApp", "serve", "LayerChain", "layer_chain", "private_nodes", "result_ref", "rewired",
-    "scribble_nodes", "Edit", "StudioModel", "describe_run", "inside_folder", "layer_frame",
+    "scribble_nodes", "Edit", "StudioModel", "describe_run", "inside_folder",
     "painted", "scribble_changes", "OVERLAYS", "compact", "face_groups", "heat_labels",
-    "label_colour", "layer_labels", "part_labels", "relative", "View", "brush_faces", "face_centroids",
-    "nearest_corner", "pick_face", "quaternion_matrix", "rectangle_faces", "screen_turn", "stroke_faces",
+    "label_colour", "layer_labels", "part_labels", "relative",
 ]

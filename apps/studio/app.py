@@ -36,15 +36,11 @@ from animsynth.apps.studio.overlays import (
     label_colour,
     relative,
 )
-from animsynth.apps.studio.picking import (
-    View,
-    face_centroids,
-    nearest_corner,
-    pick_face,
-    quaternion_matrix,
-    screen_turn,
-)
 from animsynth.graph.errors import GraphError
+from animsynth.nodes.kernels.camera import Camera, camera_at, camera_basis, project, ray_directions
+from animsynth.nodes.kernels.mesh import face_centroids
+from animsynth.nodes.kernels.picking import nearest_corner, pick_face, screen_turn
+from animsynth.nodes.kernels.rotations import matrices_from_quaternions
 from animsynth.runtime.session import Session
 
 TOOLS = ("paint", "erase", "markers", "pose")
@@ -56,19 +52,36 @@ MARKER_COLOUR = (230, 30, 30)
 PLAIN = {"cast_shadow": False, "receive_shadow": False}
 
 
-def view_of(camera: Any) -> View:
-    """The :class:`View` of a viser client's camera.
+def view_of(camera: Any) -> Camera:
+    """The :class:`~animsynth.nodes.kernels.camera.Camera` of a viser client's camera.
+
+    viser reports the eye, a quaternion (w-x-y-z) that turns OpenCV's camera
+    frame (x right, y down, z forward) into the world, the vertical field of
+    view in radians and the canvas's size in pixels.
 
     Raises
     ------
     ValueError
-        a field of view or aspect that no canvas has (the browser reports them).
+        a field of view or canvas size that no canvas has (the browser reports them).
     """
-    fov, aspect = float(camera.fov), float(camera.aspect)
-    if not (0 < fov < np.pi and 1e-3 < aspect < 1e3):
-        raise ValueError(f"the browser reported a camera with fov {fov} and aspect {aspect}")
-    return View(np.asarray(camera.position, dtype=np.float64), quaternion_matrix(camera.wxyz),
-                fov, aspect)
+    fov, width, height = float(camera.fov), int(camera.image_width), int(camera.image_height)
+    if not (0 < fov < np.pi and width > 0 and height > 0 and 1e-3 < width / height < 1e3):
+        raise ValueError(f"the browser reported a camera with fov {fov} on a {width} x {height} "
+                         "canvas")
+    return camera_at(np.asarray(camera.position, dtype=np.float64),
+                     matrices_from_quaternions(np.asarray(camera.wxyz, dtype=np.float64)),
+                     np.degrees(fov), width, height)
+
+
+def pixels_of(camera: Camera, screen: Any) -> np.ndarray:
+    """(2,) pixels of the camera's picture at a screen position as viser's pointer events
+    give it: [0, 1] across the canvas from its upper-left corner."""
+    return np.asarray(screen, dtype=np.float64) * [camera.width, camera.height]
+
+
+def pointer_ray(camera: Camera, screen: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The ray (origin, unit direction) from the eye through a screen position in [0, 1]^2."""
+    return camera.eye.copy(), ray_directions(camera, pixels_of(camera, screen))
 
 
 class ColouredMesh:
@@ -382,7 +395,7 @@ class StudioApp:
             return
         if event.phase == "start":
             self.stroke = []
-        self.stroke.append(view_of(event.client.camera).ray(event.end_screen_pos))
+        self.stroke.append(pointer_ray(view_of(event.client.camera), event.end_screen_pos))
         if event.phase == "end":
             rays, self.stroke = self.stroke, []
             self._in_background(self._finish_stroke, rays)
@@ -392,14 +405,15 @@ class StudioApp:
         sweeps about the part's centre on screen (through the angle slider, which previews)."""
         if self.pose_face is None or not len(self.model.pose_faces):
             return
-        view = view_of(event.client.camera)
+        camera = view_of(event.client.camera)
         if event.phase == "start":
             mesh = self.model.target_mesh()
             centre = face_centroids(mesh.vertices, mesh.faces[self.model.pose_faces]).mean(axis=0)
-            self.turn_start = (view.project(centre[None])[0][0], float(self.angle.value))
+            self.turn_start = (project(camera, centre[None])[0][0], float(self.angle.value))
         elif self.turn_start is not None:
             centre, angle = self.turn_start
-            swept = screen_turn(centre, event.start_screen_pos, event.end_screen_pos, view.aspect)
+            swept = screen_turn(centre, pixels_of(camera, event.start_screen_pos),
+                                pixels_of(camera, event.end_screen_pos))
             # Setting the slider previews the pose at once (viser calls its callback).
             self._in_background(lambda turned: setattr(self.angle, "value", turned),
                                 float(np.clip(angle + swept, -180.0, 180.0)))
@@ -415,8 +429,10 @@ class StudioApp:
             self.status.content = "a rectangle paints or erases; choose that tool"
             return
         erase = self.tool.value == "erase"
-        edit = self.model.paint_rectangle(str(self.layer.value), view_of(event.client.camera),
-                                          event.screen_min, event.screen_max, erase=erase)
+        camera = view_of(event.client.camera)
+        edit = self.model.paint_rectangle(str(self.layer.value), camera,
+                                          pixels_of(camera, event.screen_min),
+                                          pixels_of(camera, event.screen_max), erase=erase)
         self._painted(edit, erase, "the rectangle took no faces", " (rectangle)")
 
     def _painted(self, edit: Any, erase: bool, missed: str, how: str) -> None:
@@ -484,7 +500,9 @@ class StudioApp:
         if self.pose_face is None:
             raise ValueError("choose the pose tool and click a stiff part of the target first")
         clients = list(self.server.get_clients().values())
-        view = view_of(clients[0].camera).pose_view() if clients else None
+        # View-to-world, columns right, up and towards the viewer: the pose node's view.
+        camera = view_of(clients[0].camera) if clients else None
+        view = camera_basis(camera.eye, camera.center, camera.up).T if camera else None
         return str(self.layer.value), self.pose_face, float(self.angle.value), view, self.frame
 
     def _preview_pose(self) -> None:

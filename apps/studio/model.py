@@ -18,6 +18,7 @@ the rotations into the result's transfer.
 
 from __future__ import annotations
 
+import copy
 import functools
 import threading
 import time
@@ -52,13 +53,28 @@ from animsynth.apps.studio.overlays import (
     part_labels,
     relative,
 )
-from animsynth.apps.studio.picking import View, rectangle_faces, stroke_faces
 from animsynth.graph import registry
 from animsynth.graph.errors import GraphError, Problem
 from animsynth.graph.fileformat import save_graph
 from animsynth.graph.model import Graph, NodeSpec
+from animsynth.graph.node import CachePolicy
 from animsynth.graph.validate import graph_problems
-from animsynth.nodes.recipes import layer_specs
+from animsynth.nodes.kernels.camera import Camera
+from animsynth.nodes.kernels.layering import layer_times
+from animsynth.nodes.kernels.picking import rectangle_faces, stroke_faces
+from animsynth.nodes.recipes import (
+    BLEND_WEIGHTS_TYPE,
+    CREATURE_MARKERS_TYPE,
+    CREATURE_TYPE,
+    LOAD_MARKERS_TYPE,
+    POSE_TYPE,
+    SAVE_ANIMATION_TYPE,
+    SCRIBBLE_TYPE,
+    SELECT_TYPE,
+    TRANSFER_TYPE,
+    layer_specs,
+)
+from animsynth.runtime.events import Status
 from animsynth.runtime.session import RunResult, Session
 
 TRANSIENT_PREFIX = "studio_"
@@ -90,23 +106,16 @@ def painted(mask: np.ndarray, brushed: np.ndarray, erase: bool) -> np.ndarray:
 def scribble_changes(params: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
     """The parameter values that make a scribble node mark exactly ``mask``.
 
-    The mask becomes the ``faces`` list; vertex ids, spheres, strokes and
-    ``all`` are cleared when set, because erasing must be able to remove
-    faces that a sphere marked. Only parameters that change are returned.
+    The mask becomes the ``faces`` list; the scribble type's other marks
+    (vertex ids, spheres, strokes, ``all``) go back to their defaults when
+    set, because erasing must be able to remove faces that a sphere marked.
+    Only parameters that change are returned.
     """
-    wanted: dict[str, Any] = {"faces": [int(i) for i in np.flatnonzero(mask)]}
-    for name, empty in (("vertices", []), ("spheres", []), ("strokes", []), ("all", False)):
-        if params.get(name):
-            wanted[name] = empty
+    declared = registry.get(SCRIBBLE_TYPE).params
+    wanted: dict[str, Any] = {name: copy.deepcopy(param.default)
+                              for name, param in declared.items() if params.get(name)}
+    wanted["faces"] = [int(i) for i in np.flatnonzero(mask)]
     return {name: value for name, value in wanted.items() if params.get(name) != value}
-
-
-def layer_frame(frame: int, n_layer: int, start: int, speed: float, wrap: str) -> int:
-    """The layer frame shown at output frame ``frame`` (the blend nodes' timing, rounded
-    down): its first frame until ``start``, then ``speed`` layer frames per frame."""
-    time_ = max(frame - start, 0) * speed
-    shown = time_ % n_layer if wrap == "loop" else min(time_, n_layer - 1)
-    return int(np.floor(shown))
 
 
 def inside_folder(folder: Path, name: str, suffixes: Sequence[str] = (".json",)) -> Path:
@@ -138,14 +147,14 @@ class NodeTiming:
 def computed_nodes(result: RunResult) -> list[NodeTiming]:
     """The nodes a run computed (not those it found cached), in run order."""
     return [NodeTiming(node_id, state.seconds) for node_id, state in result.states.items()
-            if state.status == "computed"]
+            if state.status == Status.COMPUTED]
 
 
 def describe_run(result: RunResult, seconds: float) -> str:
     """Markdown telling what a run recomputed, how long each took, what failed, and the
     nodes' warnings (an empty selection says why)."""
     timings = computed_nodes(result)
-    cached = sum(state.status == "cached" for state in result.states.values())
+    cached = sum(state.status == Status.CACHED for state in result.states.values())
     lines = [f"**{len(timings)} recomputed, {cached} cached, {seconds:.2f} s**", ""]
     lines += [f"- `{t.node_id}` {t.seconds * 1000:.0f} ms" for t in timings]
     lines += [f"- failed: {failure}" for failure in result.failures]
@@ -426,10 +435,14 @@ class StudioModel:
 
     @locked
     def source_frame(self, layer: str, frame: int) -> int:
-        """The source frame the layer plays at the result's ``frame``."""
+        """The source frame the layer plays at the result's ``frame`` (>= 0): the layer
+        node's own timing (:func:`~animsynth.nodes.kernels.layering.layer_times`), rounded
+        down."""
         node = self.chain(layer, "layer_node").layer_node
-        return layer_frame(frame, self.source_animation(layer).n_frames, self.param(node, "start"),
-                           self.param(node, "speed"), self.param(node, "wrap"))
+        _, shown, _, _ = layer_times(frame + 1, self.source_animation(layer).n_frames,
+                                     self.param(node, "start"), self.param(node, "speed"),
+                                     self.param(node, "wrap"))
+        return int(shown[frame])
 
     @locked
     def markers(self, layer: str) -> np.ndarray:
@@ -504,17 +517,18 @@ class StudioModel:
         """One brush dab where a ray hits the target (see :meth:`paint_stroke`)."""
         return self.paint_stroke(layer, [(origin, direction)], radius, erase)
 
-    def paint_rectangle(self, layer: str, view: View, corner_a: Sequence[float],
+    def paint_rectangle(self, layer: str, camera: Camera, corner_a: Sequence[float],
                         corner_b: Sequence[float], erase: bool = False) -> Edit | None:
-        """Paint (or erase) the faces a screen rectangle selects
-        (:func:`~animsynth.apps.studio.picking.rectangle_faces`); None when it takes none."""
+        """Paint (or erase) the faces a screen rectangle selects, its corners in the
+        camera's pixels (:func:`~animsynth.nodes.kernels.picking.rectangle_faces`); None
+        when it takes none."""
         with self.lock:
             mesh = self.target_mesh()
-            faces = rectangle_faces(mesh.vertices, mesh.faces, view, corner_a, corner_b)
+            faces = rectangle_faces(mesh.vertices, mesh.faces, camera, corner_a, corner_b)
             return self.paint_faces(layer, faces, erase) if len(faces) else None
 
     # -- layers -----------------------------------------------------------------------
-    def add_layer(self, source: str | dict[str, Any], mode: str = "blend",
+    def add_layer(self, source: str | dict[str, Any], mode: str = LAYER_TYPES[0],
                   faces: Sequence[int] = (), name: str | None = None) -> Edit:
         """Lay a new source animation over the stack, where ``faces`` are scribbled.
 
@@ -528,7 +542,7 @@ class StudioModel:
         ----------
         source : the id of a node giving an animation and its mesh (a loader or
             a creature, :meth:`source_candidates`), or the parameters of a new
-            ``creature`` node (e.g. ``{"kind": "bird", "motion": "flap"}``)
+            creature node (e.g. ``{"kind": "bird", "motion": "flap"}``)
         mode : "blend" or "compound"
         faces : the new scribble's target faces
         name : the layer node's id; by default ``layer``, ``layer2``...
@@ -551,7 +565,7 @@ class StudioModel:
                 raise ValueError(f"the name {name!r} is taken")
             new: list[NodeSpec] = []
             if isinstance(source, dict):
-                new.append(NodeSpec(f"{name}_source", "creature", params=dict(source)))
+                new.append(NodeSpec(f"{name}_source", CREATURE_TYPE, params=dict(source)))
                 source_id = f"{name}_source"
                 graph = Graph(self.graph.base_dir)
                 graph.nodes = {**self.graph.nodes, source_id: new[0]}
@@ -579,7 +593,7 @@ class StudioModel:
         source_marks = output_refs_of_type(graph, source_id, "Landmarks")
         target_marks = output_refs_of_type(graph, str(node_of(self.mesh_ref)), "Landmarks")
         if source_marks and target_marks:
-            return NodeSpec(f"{name}_markers", "creature_markers",
+            return NodeSpec(f"{name}_markers", CREATURE_MARKERS_TYPE,
                             inputs={"source": source_marks[0], "target": target_marks[0]})
         for chain in self.chains.values():
             if chain.source_mesh == source_mesh and chain.markers is not None:
@@ -692,14 +706,14 @@ class StudioModel:
         """
         node = str(chain.markers_node)
         spec = self.graph.nodes[node]
-        inputs = dict(spec.inputs) if spec.type == "load_markers" else {
+        loaded = spec.type == LOAD_MARKERS_TYPE
+        inputs = dict(spec.inputs) if loaded else {
             "source": str(chain.source_mesh), "target": self.mesh_ref}
-        params = {k: v for k, v in spec.params.items() if k != "path"} \
-            if spec.type == "load_markers" else {}
+        params = {k: v for k, v in spec.params.items() if k != "path"} if loaded else {}
         params["pairs"] = pairs
 
         def apply() -> None:
-            self.graph.nodes[node] = NodeSpec(node, "load_markers", params, inputs, spec.cache)
+            self.graph.nodes[node] = NodeSpec(node, LOAD_MARKERS_TYPE, params, inputs, spec.cache)
 
         return self._edit(node, apply, {"pairs": pairs})
 
@@ -718,17 +732,17 @@ class StudioModel:
         frame_params = {name: value for name, value in transfer.params.items() if name != "frames"}
         frame_params["frames"] = [frame]
         return [
-            NodeSpec(ids["part"], "scribble", {"faces": [int(f) for f in part_faces]},
+            NodeSpec(ids["part"], SCRIBBLE_TYPE, {"faces": [int(f) for f in part_faces]},
                      {"mesh": self.mesh_ref}),
-            NodeSpec(ids["selection"], "select", inputs={"partition": str(chain.partition),
-                                                         "scribble": ids["part"]}),
-            NodeSpec(ids["weights"], "blend_weights",
+            NodeSpec(ids["selection"], SELECT_TYPE, inputs={"partition": str(chain.partition),
+                                                            "scribble": ids["part"]}),
+            NodeSpec(ids["weights"], BLEND_WEIGHTS_TYPE,
                      inputs={"system": str(chain.blend_system), "selection": ids["selection"]}),
-            NodeSpec(ids["rotations"], "pose", pose_params, pose_inputs),
+            NodeSpec(ids["rotations"], POSE_TYPE, pose_params, pose_inputs),
             # Memory only: a preview frame is worth nothing on disk.
-            NodeSpec(ids["frame"], "transfer", frame_params,
+            NodeSpec(ids["frame"], TRANSFER_TYPE, frame_params,
                      {**{k: v for k, v in transfer.inputs.items() if k != "rotations"},
-                      "rotations": ids["rotations"]}, cache="never_store"),
+                      "rotations": ids["rotations"]}, cache=CachePolicy.NEVER_STORE.value),
         ]
 
     def preview_pose(self, layer: str, face: int, angle: float,
@@ -748,7 +762,8 @@ class StudioModel:
         face : int, a target face of the part to turn
         angle : float, degrees, counter-clockwise as the viewer sees it
         view_rotation : (3, 3) float array, optional; view-to-world, columns the
-            view's right, up and towards-the-viewer axes (:meth:`View.pose_view`)
+            view's right, up and towards-the-viewer axes (a camera's
+            :func:`~animsynth.nodes.kernels.camera.camera_basis`, transposed)
         frame : int, the frame to solve
 
         Returns
@@ -870,8 +885,9 @@ class StudioModel:
         path = inside_folder(Path(self.graph.base_dir), name, EXPORT_SUFFIXES)
         node = f"{TRANSIENT_PREFIX}export"
         with self.lock:
-            self.graph.nodes[node] = NodeSpec(node, "save_animation", {"path": str(path)},
-                                              {"animation": self.result_ref}, cache="always")
+            self.graph.nodes[node] = NodeSpec(node, SAVE_ANIMATION_TYPE, {"path": str(path)},
+                                              {"animation": self.result_ref},
+                                              cache=CachePolicy.ALWAYS.value)
             start = time.perf_counter()
             try:
                 result = self.session.run([node])

@@ -7,6 +7,11 @@ picture, so the whole bounding box of the motion is in view. The
 renderer casts its rays through the pixels as :func:`project` maps points
 to them, so framing and picture agree. Everything scales with the points:
 a mesh in millimetres is framed exactly like the same mesh in metres.
+
+A camera can also be placed as an interactive viewer reports one
+(:func:`camera_at`: an eye and a turn), and :func:`ray_directions` gives the
+rays through picture positions, the inverse of :func:`project`, with which
+the studio picks what is under the pointer.
 """
 
 from __future__ import annotations
@@ -188,8 +193,73 @@ def project(camera: Camera, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     axes = camera_basis(camera.eye, camera.center, camera.up)
     local = (np.asarray(points, dtype=np.float64) - camera.eye) @ axes.T
     depth = -local[..., 2]
-    focal = 0.5 * camera.height / np.tan(np.radians(camera.fov) / 2)
+    focal = focal_length(camera)
     with np.errstate(divide="ignore", invalid="ignore"):
         x = 0.5 * camera.width + focal * local[..., 0] / depth
         y = 0.5 * camera.height - focal * local[..., 1] / depth
     return np.stack([x, y], axis=-1), depth
+
+
+def focal_length(camera: Camera) -> float:
+    """The camera's focal length in pixels: half the picture's height over the tangent
+    of half the vertical field of view."""
+    return 0.5 * camera.height / float(np.tan(np.radians(camera.fov) / 2))
+
+
+def camera_at(eye: np.ndarray, rotation: np.ndarray, fov: float, width: int, height: int,
+              near: float = float(np.finfo(np.float64).tiny), far: float = np.inf) -> Camera:
+    """A camera at ``eye`` turned by ``rotation``, as interactive viewers (viser,
+    OpenCV) report one.
+
+    Parameters
+    ----------
+    eye : (3,) float array
+    rotation : (3, 3) float array, camera-to-world: its columns are the camera's
+        right, down and forward axes (OpenCV's camera frame)
+    fov : float, vertical field of view in degrees
+    width, height : int, picture (canvas) size in pixels
+    near, far : float, clipping distances; by default nothing is clipped
+
+    Returns
+    -------
+    Camera looking along the rotation's third column, its up the second negated
+
+    Examples
+    --------
+    >>> above = camera_at(np.array([0.0, 0.0, 10.0]), np.diag([1.0, -1.0, -1.0]), 40.0, 200, 100)
+    >>> pixels, depth = project(above, np.array([[0.0, 0.0, 0.0]]))
+    >>> pixels.tolist(), depth.tolist()
+    ([[100.0, 50.0]], [10.0])
+    """
+    eye = np.asarray(eye, dtype=np.float64)
+    rotation = np.asarray(rotation, dtype=np.float64)
+    return Camera(eye=eye, center=eye + rotation[:, 2], up=-rotation[:, 1], fov=float(fov),
+                  near=float(near), far=float(far), width=int(width), height=int(height))
+
+
+def ray_directions(camera: Camera, pixels: np.ndarray) -> np.ndarray:
+    """Unit directions of the rays from the eye through picture positions: the
+    inverse of :func:`project`.
+
+    Parameters
+    ----------
+    camera : Camera
+    pixels : (..., 2) float array, x to the right and y downwards, as :func:`project` gives
+
+    Returns
+    -------
+    (..., 3) float64 array; the rays start at ``camera.eye``
+
+    Examples
+    --------
+    >>> above = camera_at(np.array([0.0, 0.0, 10.0]), np.diag([1.0, -1.0, -1.0]), 40.0, 200, 100)
+    >>> ray_directions(above, np.array([100.0, 50.0])).tolist()  # the picture's centre
+    [0.0, 0.0, -1.0]
+    """
+    pixels = np.asarray(pixels, dtype=np.float64)
+    focal = focal_length(camera)
+    local = np.stack([(pixels[..., 0] - 0.5 * camera.width) / focal,
+                      (0.5 * camera.height - pixels[..., 1]) / focal,
+                      -np.ones(pixels.shape[:-1])], axis=-1)
+    directions = local @ camera_basis(camera.eye, camera.center, camera.up)
+    return directions / np.linalg.norm(directions, axis=-1, keepdims=True)
