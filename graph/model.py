@@ -11,10 +11,15 @@ Building in Python checks each node as it is added, so a type mismatch is an
 error at build time:
 
 >>> from animsynth.graph import Graph
->>> import animsynth.nodes  # fills the catalog                # doctest: +SKIP
->>> g = Graph()                                                  # doctest: +SKIP
->>> horse = g.add("horse", "load_animation", path="horse.npz")   # doctest: +SKIP
->>> g.add("grads", "gradients", animation=horse)                 # doctest: +SKIP
+>>> import animsynth.nodes.steps  # fills the catalog
+>>> g = Graph()
+>>> bird = g.add("bird", "creature", kind="bird")
+>>> g.add("big", "transform", mesh=bird["mesh"], scale=[2.0, 2.0, 2.0])
+OutputRef(node='big', port=None)
+>>> g.add("wrong", "transform", mesh=bird["landmarks"])
+Traceback (most recent call last):
+  ...
+animsynth.graph.errors.GraphError: nodes.wrong.inputs.mesh: type mismatch: ...
 """
 
 from __future__ import annotations

@@ -44,10 +44,6 @@ class Decision(StrEnum):
     DEPENDS = "depends"  # an input recomputes: cached again only if it comes out the same
 
 
-# The names of the verdicts before :class:`Decision`, which runtime/distributed.py imports.
-CACHED, RECOMPUTE, DEPENDS = Decision.CACHED, Decision.RECOMPUTE, Decision.DEPENDS
-
-
 @dataclass(frozen=True)
 class Verdict:
     """What a run will do with a node: ``status`` (cached | recompute), the node's
