@@ -1,4 +1,4 @@
-"""The ``animsynth`` command: run, plan, validate, nodes, demo, bench, studio.
+"""The ``animsynth`` command: run, sweep, plan, validate, nodes, demo, bench, studio, cache.
 
 Exit codes: 0 success; 2 an invalid graph or bad input, one message per
 problem and no traceback; 1 an internal error (a bug), with its traceback.
@@ -11,6 +11,7 @@ imports geometry.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import json
 import os
@@ -41,11 +42,17 @@ class UsageError(Exception):
     """A command line that cannot be carried out; exit code 2."""
 
 
-def load_plugins() -> None:
-    """Import every module that registers node types."""
+def plugin_modules() -> tuple[str, ...]:
+    """The modules that register node types: the ``animsynth.plugins`` entry points and
+    ``$ANIMSYNTH_PLUGINS`` (comma-separated)."""
     modules = [ep.value for ep in entry_points(group="animsynth.plugins")]
     modules += [m.strip() for m in os.environ.get("ANIMSYNTH_PLUGINS", "").split(",") if m.strip()]
-    for module in modules or ["animsynth.nodes.steps"]:
+    return tuple(modules or ["animsynth.nodes.steps"])
+
+
+def load_plugins() -> None:
+    """Import every module that registers node types."""
+    for module in plugin_modules():
         importlib.import_module(module)
 
 
@@ -82,10 +89,29 @@ def build_parser() -> argparse.ArgumentParser:
         group.add_argument("--cache", metavar="DIR", help=f"disk cache folder (default: {default})")
         group.add_argument("--no-cache", action="store_true", help="no disk cache")
 
+    def dask_options(sub: argparse.ArgumentParser) -> None:
+        sub.add_argument("--dask", nargs="?", const=LOCAL_CLUSTER, metavar="ADDRESS",
+                         help="compute on Dask: a new local cluster, or the scheduler at "
+                              "ADDRESS (e.g. tcp://127.0.0.1:8786); needs a disk cache that "
+                              "every worker sees")
+        sub.add_argument("--workers", type=int, metavar="N",
+                         help="worker processes of a local cluster (default: one per core)")
+
     run = graph_command("run", "run a graph")
     cache_options(run)
     run.add_argument("--report", metavar="FILE", help="write a JSON record per node")
     run.add_argument("-q", "--quiet", action="store_true", help="print errors only")
+    dask_options(run)
+    sweep = graph_command("sweep", "run variants of a graph (a sweep file of parameter "
+                          "values); what variants share is computed once")
+    sweep.add_argument("sweep", help='sweep file: {"variants": {NAME: {"node.param": value}}, '
+                       '"grid": {"node.param": [values]}}')
+    sweep_cache = sweep.add_mutually_exclusive_group()
+    sweep_cache.add_argument("--cache", metavar="DIR", help="disk cache folder")
+    sweep_cache.add_argument("--no-cache", action="store_true", help="no disk cache")
+    sweep.add_argument("--report", metavar="FILE", help="write a JSON record per variant and node")
+    sweep.add_argument("-q", "--quiet", action="store_true", help="print the summary only")
+    dask_options(sweep)
     plan = graph_command("plan", "tell what a run would recompute and why; runs nothing")
     cache_options(plan)
     plan.add_argument("--json", action="store_true",
@@ -175,11 +201,48 @@ def print_problems(error: GraphError) -> None:
     print(f"{count} problem{'s' if count != 1 else ''}; nothing was run", file=sys.stderr)
 
 
-def open_session(args) -> Session:
-    overrides = [parse_set(text) for text in args.set]
+def open_session(args, backend=None) -> Session:
+    overrides = [parse_set(text) for text in getattr(args, "set", [])]
     graph = load_graph(args.graph, overrides)
     cache_dir = False if args.no_cache else args.cache
-    return Session(graph, cache_dir=cache_dir, name=str(Path(args.graph).resolve()))
+    return Session(graph, cache_dir=cache_dir, name=str(Path(args.graph).resolve()),
+                   backend=backend)
+
+
+LOCAL_CLUSTER = "local"
+
+
+@contextlib.contextmanager
+def dask_backend(args):
+    """The Dask backend ``--dask`` asks for (None without it), its client closed after."""
+    if getattr(args, "dask", None) is None:
+        if getattr(args, "workers", None) is not None:
+            raise UsageError("--workers is for --dask")
+        yield None
+        return
+    if args.no_cache:
+        raise UsageError("--dask needs the disk cache its workers share: drop --no-cache "
+                         "(and give --cache DIR on storage every worker sees)")
+    if args.workers is not None and not 1 <= args.workers <= 256:
+        raise UsageError("--workers must be 1 to 256")
+    try:
+        from animsynth.runtime.distributed import DaskBackend, close_client, dask_client
+    except ImportError:
+        raise UsageError("--dask needs dask.distributed: pip install 'animsynth[distributed]'") \
+            from None
+    address = None if args.dask == LOCAL_CLUSTER else args.dask
+    try:
+        client = dask_client(address, args.workers)
+    except ImportError:
+        raise UsageError("--dask needs dask.distributed: pip install 'animsynth[distributed]'") \
+            from None
+    except (OSError, TimeoutError) as error:
+        raise UsageError(f"no Dask scheduler answers at {address}: {error}") from None
+    print(f"animsynth: Dask dashboard at {client.dashboard_link}", file=sys.stderr)
+    try:
+        yield DaskBackend(client, plugin_modules())
+    finally:
+        close_client(client)
 
 
 def writable_file(path: str, what: str) -> Path:
@@ -201,11 +264,12 @@ def writable_file(path: str, what: str) -> Path:
 
 def command_run(args) -> int:
     report = writable_file(args.report, "--report") if args.report else None
-    session = open_session(args)
-    refuse_writes_over_inputs(session, report)
-    callbacks = [] if args.quiet else [ProgressPrinter(sys.stderr)]
-    start = time.perf_counter()
-    result = session.run(callbacks=callbacks)
+    with dask_backend(args) as backend:
+        session = open_session(args, backend)
+        refuse_writes_over_inputs(session, report)
+        callbacks = [] if args.quiet else [ProgressPrinter(sys.stderr)]
+        start = time.perf_counter()
+        result = session.run(callbacks=callbacks)
     if report is not None:
         report.write_text(json.dumps(result.report, indent=2) + "\n")
     counts = {s: list(result.statuses.values()).count(s)
@@ -221,6 +285,25 @@ def command_run(args) -> int:
     if internal:
         return EXIT_INTERNAL
     return EXIT_BAD_INPUT if result.failures else EXIT_OK
+
+
+def command_sweep(args) -> int:
+    from animsynth.runtime.sweep import read_sweep, run_variants, summary_table
+
+    report = writable_file(args.report, "--report") if args.report else None
+    variants = read_sweep(args.sweep)
+    with dask_backend(args) as backend:
+        session = open_session(args, backend)
+        refuse_writes_over_inputs(session, report)
+        together = None
+        if backend is not None:
+            from animsynth.runtime.distributed import run_together as together
+        callbacks = [] if args.quiet else [ProgressPrinter(sys.stderr)]
+        results = run_variants(args.graph, variants, session, callbacks, together)
+    if report is not None:
+        report.write_text(json.dumps({"variants": [r.record() for r in results]}, indent=2) + "\n")
+    print(summary_table(results), file=sys.stderr)
+    return EXIT_INTERNAL if any(not r.ok for r in results) else EXIT_OK
 
 
 def refuse_writes_over_inputs(session: Session, report: Path | None) -> None:
@@ -410,7 +493,7 @@ def describe_node_type(node_type) -> str:
 
 COMMANDS = {"run": command_run, "plan": command_plan, "validate": command_validate,
             "nodes": command_nodes, "demo": command_demo, "bench": command_bench,
-            "studio": command_studio, "cache": command_cache}
+            "studio": command_studio, "cache": command_cache, "sweep": command_sweep}
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -6,6 +6,7 @@ either way (early cutoff). Both ask the same resolver (runtime/resolver.py)."""
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -30,14 +31,14 @@ EDITS = [("a", "value=[5,6]"), ("b", "value=[3,4]"), ("y", "factor=7"), ("z", "f
          ("save", "path=out/u.txt"), ("file", "n.txt")]
 
 
-def verdicts(tmp_path: Path, *sets: str) -> tuple[dict, dict]:
+def verdicts(tmp_path: Path, *sets: str, may_fail: bool = False) -> tuple[dict, dict]:
     args = [a for s in sets for a in ("--set", s)]
     planned = animsynth("plan", "g.json", "--cache", "cache", "--json", *args, cwd=tmp_path)
     assert planned.returncode == 0, planned.stderr
     plan = {n["id"]: n for n in json.loads(planned.stdout)["nodes"]}
     ran = animsynth("run", "g.json", "--cache", "cache", "--report", "r.json", "-q", *args,
                     cwd=tmp_path)
-    assert ran.returncode == 0, ran.stderr
+    assert ran.returncode == 0 or (may_fail and ran.returncode == 2), ran.stderr
     run = {n["id"]: n for n in json.loads((tmp_path / "r.json").read_text())["nodes"]}
     return plan, run
 
@@ -69,26 +70,63 @@ def test_plan_says_what_the_run_does(tmp_path, edit):
         assert "'handle_back' reads them" in plan["pk"]["reason"]
 
 
-MONSTER_EDITS = ["wings_scribble.spheres=[[-0.1, 1.55, 0.85, 0.65]]", "legs_partition.gamma=0.06",
-                 "arms.start=6", "legs_warp.weight=5000", "movie.step=4",
-                 "monster.seed=3"]
+def single_edits(graph: dict, seed: int = 12) -> list[str]:
+    """One random edit of a parameter of each node type of ``graph`` that has any:
+    ``NODE.PARAM=VALUE`` with a new value near the current one, inside its range."""
+    import random
+
+    import animsynth.nodes.steps  # noqa: F401  (the catalog says what the parameters are)
+    from animsynth.graph import registry
+
+    rng = random.Random(seed)
+    first_of_type = {}
+    for node_id, node in graph["nodes"].items():
+        first_of_type.setdefault(node["type"], node_id)
+    edits = []
+    for type_id, node_id in first_of_type.items():
+        params = graph["nodes"][node_id].get("params", {})
+        choices = []
+        for name, param in registry.get(type_id).params.items():
+            current = params.get(name, param.default)
+            if param.kind == "output_path" and current:
+                path = Path(current)
+                choices.append(f"{name}={json.dumps(str(path.with_name('edited-' + path.name)))}")
+            elif param.kind == "bool":
+                choices.append(f"{name}={json.dumps(not current)}")
+            elif param.kind in ("int", "float") and isinstance(current, (int, float)):
+                low, high = param.range or (-math.inf, math.inf)
+                step = 1 if param.kind == "int" else max(abs(current) * 0.1, 0.05)
+                value = current + step if current + step <= high else current - step
+                if low <= value <= high:
+                    choices.append(f"{name}={json.dumps(value)}")
+            elif param.choices and type_id != "creature":  # another creature breaks its markers
+                others = [c for c in param.choices if c != current]
+                choices.append(f"{name}={json.dumps(rng.choice(others))}")
+        if choices:
+            edits.append(f"{node_id}.{rng.choice(choices)}")
+    return edits
 
 
 @pytest.mark.slow
 def test_plan_says_what_the_run_does_on_the_monster(tmp_path):
-    """The same on graphs/monster.json: an edit of a parameter of each kind of step."""
+    """The same on graphs/monster.json: a random edit of a parameter of each node type."""
     graph = json.loads((Path(__file__).parents[1] / "graphs" / "monster.json").read_text())
     for node in graph["nodes"].values():  # outputs into the test's folder
         if "path" in node.get("params", {}):
             node["params"]["path"] = "out/" + Path(node["params"]["path"]).name
     (tmp_path / "g.json").write_text(json.dumps(graph))
     verdicts(tmp_path)  # fill the cache
-    for edit in MONSTER_EDITS:
-        plan, run = verdicts(tmp_path, edit)
+    edits = single_edits(graph)
+    assert len(edits) >= 15, edits
+    for edit in edits:
+        # Some edits make a node fail (root motion without a source): planned as a recompute.
+        plan, run = verdicts(tmp_path, edit, may_fail=True)
         assert set(plan) == set(run), edit
         for node_id, item in plan.items():
             status = run[node_id]["status"]
-            if item["verdict"] == "cached":
+            if status in ("failed", "blocked"):
+                assert item["verdict"] != "cached", (edit, node_id, item, run[node_id])
+            elif item["verdict"] == "cached":
                 assert status == "cached", (edit, node_id, item, run[node_id])
             elif item["verdict"] == "recompute":
                 assert status == "computed", (edit, node_id, item, run[node_id])
