@@ -176,6 +176,7 @@ class DaskExecution(Execution):
         self.shared: dict[str, Any] = {}  # recipe key -> future, shared by run_together
         self.run_id = uuid.uuid4().hex
         self.made_on: dict[str, str] = {}  # node -> worker holding its memory-only outputs
+        self.made_again: list[str] = []  # settled nodes a task had to compute once more
         self.running: dict[Any, str] = {}  # future -> node id
         self.submitted: set[Any] = set()  # the futures this run submitted itself
         self.order: list[str] = []
@@ -257,6 +258,8 @@ class DaskExecution(Execution):
             self._joined(node_id, result)
             return
         for other, state in result.states.items():
+            if other != node_id and self.states[other].status in (Status.CACHED, Status.COMPUTED):
+                self.made_again.append(other)  # a value its worker lacked (memory-only)
             self.states[other] = state
             if state.status == Status.COMPUTED and _memory_only(self.graph, other):
                 self.made_on[other] = result.worker

@@ -38,7 +38,8 @@ ALLOWED = {
                        "animsynth.apps"),
 }
 # The command line starts the applications for their subcommands.
-EXCEPTIONS = {"animsynth.runtime.cli": ("animsynth.apps.bench", "animsynth.apps.studio")}
+EXCEPTIONS = {"animsynth.runtime.cli": ("animsynth.apps.bench", "animsynth.apps.distributed_bench",
+                                         "animsynth.apps.studio")}
 
 
 def module_name(path: Path) -> str:
