@@ -145,8 +145,9 @@ def compute_task(graph: Graph, node_id: str, state: NodeState, reason: str,
         failed = getattr(error, "node_id", node_id)
         failure = (failed, str(getattr(error, "error", error)) or type(error).__name__,
                    bool(getattr(error, "bad_input", False)))
-    changed = {n: dataclasses.replace(s, error=None) for n, s in execution.states.items()
-               if n not in upstream or s.status != upstream[n].status}
+    ran = {node_id} | {event.node_id for event in finished}
+    changed = {n: dataclasses.replace(execution.states[n], error=None) for n in ran
+               if n in execution.states}
     return TaskResult(changed, finished, worker.address, failure)
 
 

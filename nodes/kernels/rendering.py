@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from animsynth.nodes.kernels.camera import Camera, camera_basis, project
+from animsynth.nodes.kernels.camera import Camera, project, ray_directions
 from animsynth.nodes.kernels.mesh import face_normals, vertex_normals
 from animsynth.nodes.kernels.raycast import Scene, open3d_module
 from animsynth.nodes.kernels.shading import ambient_occlusion, headlight
@@ -115,14 +115,8 @@ def pixel_rays(camera: Camera, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     -------
     (p, 3) float32 array
     """
-    right, up, back = camera_basis(camera.eye, camera.center, camera.up)
-    focal = 0.5 * camera.height / np.tan(np.radians(camera.fov) / 2)
-    a = ((x - 0.5 * camera.width) / focal).astype(np.float32)
-    b = ((0.5 * camera.height - y) / focal).astype(np.float32)
-    directions = (a[:, None] * right.astype(np.float32) + b[:, None] * up.astype(np.float32)
-                  - back.astype(np.float32))
-    directions /= np.sqrt(a * a + b * b + 1)[:, None]  # right, up and back are orthonormal
-    return directions
+    # float32: what Embree takes.
+    return ray_directions(camera, np.stack([x, y], axis=-1)).astype(np.float32)
 
 
 def covered_pixels(camera: Camera, positions: np.ndarray, faces: np.ndarray,
