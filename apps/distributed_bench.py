@@ -27,9 +27,9 @@ VARIANTS = 8
 
 
 def monster_document() -> dict:
-    from importlib.resources import files
+    from animsynth.runtime.cli import DEMO_GRAPH
 
-    return json.loads(files("animsynth.graphs").joinpath("monster.json").read_text())
+    return json.loads(DEMO_GRAPH.read_text())
 
 
 def sweep_files(folder: Path) -> tuple[Path, Path]:

@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import threading
+import time
 import uuid
 from pathlib import Path
 from typing import Any
@@ -45,6 +46,7 @@ from animsynth.runtime import scheduler
 from animsynth.runtime.cache import DiskCache, MemoryCache, open_disk_cache
 from animsynth.runtime.events import Callback, NodeFinished, NodeProgress, NodeStarted, Status
 from animsynth.runtime.executor import Execution, NodeState
+from animsynth.runtime.memory import prefer_small_pages
 from animsynth.runtime.resolver import Decision
 
 TOPIC = "animsynth-events"
@@ -63,12 +65,17 @@ def dask_client(address: str | None, workers: int | None = None):
     OSError
         no scheduler answers at ``address``.
     """
+    import dask
     from distributed import Client, LocalCluster
 
     if address:
         return Client(address, timeout="10s")
-    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                           processes=True, dashboard_address=":0")
+    # Dask's nanny sets MALLOC_TRIM_THRESHOLD_ for its workers, which makes glibc hand
+    # every large array back at once: monster.json's nodes computed 1.6x slower (10.6 s
+    # against 6.75 s of node time). Unset, workers allocate as a local run does.
+    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                               processes=True, dashboard_address=":0")
     return Client(cluster)
 
 
@@ -82,6 +89,8 @@ def close_client(client) -> None:
 
 # -- the worker's side ------------------------------------------------------------------
 _worker_memory: dict[str, MemoryCache] = {}
+_worker_disk: dict[str, DiskCache | None] = {}
+PROGRESS_INTERVAL_S = 0.2
 _worker_lock = threading.Lock()
 
 
@@ -123,18 +132,28 @@ def compute_task(graph: Graph, node_id: str, state: NodeState, reason: str,
 
     for module in plugins:
         importlib.import_module(module)
+    prefer_small_pages()  # as the client's session does: huge pages made fresh arrays 2x slower
     worker = get_worker()
     with _worker_lock:
         memory = _worker_memory.setdefault(cache_root, MemoryCache(WORKER_MEMORY_BYTES))
+        disk = _worker_disk.get(cache_root) or open_disk_cache(cache_root, disk_bytes)
+        _worker_disk[cache_root] = disk
     finished: list[NodeFinished] = []
+    last_progress = [0.0]
 
     def forward(event) -> None:
         if isinstance(event, NodeFinished):
             finished.append(event)
-        else:
-            worker.log_event(TOPIC, _event_message(run, event))
+            return
+        if isinstance(event, NodeProgress):
+            # Every message goes through the scheduler; the display redraws at 10 Hz anyway.
+            now = time.monotonic()
+            if now - last_progress[0] < PROGRESS_INTERVAL_S:
+                return
+            last_progress[0] = now
+        worker.log_event(TOPIC, _event_message(run, event))
 
-    execution = Execution(graph, memory, open_disk_cache(cache_root, disk_bytes), [forward])
+    execution = Execution(graph, memory, disk, [forward])
     execution.states.update({n: dataclasses.replace(s) for n, s in upstream.items()})
     execution.states[node_id] = dataclasses.replace(state)
     memory.start_run()
@@ -176,7 +195,7 @@ class DaskExecution(Execution):
         self.remote_graph.base_dir = Path(graph.base_dir).resolve()
         self.shared: dict[str, Any] = {}  # recipe key -> future, shared by run_together
         self.run_id = uuid.uuid4().hex
-        self.made_on: dict[str, str] = {}  # node -> worker holding its memory-only outputs
+        self.made_on: dict[str, str] = {}  # node -> the worker that computed it (holds it)
         self.made_again: list[str] = []  # settled nodes a task had to compute once more
         self.running: dict[Any, str] = {}  # future -> node id
         self.submitted: set[Any] = set()  # the futures this run submitted itself
@@ -234,13 +253,25 @@ class DaskExecution(Execution):
     def _submit(self, node_id: str, reason: str):
         ancestors = nx.ancestors(self.dag, node_id)
         upstream = {n: self.states[n] for n in ancestors}
-        holders = sorted({self.made_on[n] for n in ancestors if n in self.made_on})
+        holders = self._placement(node_id, ancestors)
         return self.client.submit(
             compute_task, self.remote_graph, node_id, self.states[node_id], reason, upstream,
             str(self.disk.root.resolve()),
             self.disk.max_bytes, self.plugins, self.run_id,
             key=f"animsynth-{node_id}-{uuid.uuid4().hex[:8]}", pure=False, retries=1,
             workers=holders or None, allow_other_workers=bool(holders))
+
+    def _placement(self, node_id: str, ancestors: set[str]) -> list[str]:
+        """Where a node should run: on the worker holding a memory-only value it needs
+        (it cannot be loaded elsewhere), else where most of its inputs were computed
+        (in that worker's memory, no disk read); anywhere when none is known."""
+        inputs = scheduler.upstream(self.dag, node_id)
+        needed = [n for n in ancestors if n in self.made_on and _memory_only(self.graph, n)
+                  and n in inputs]
+        if needed:
+            return [self.made_on[needed[0]]]
+        held = [self.made_on[n] for n in inputs if n in self.made_on]
+        return [max(set(held), key=held.count)] if held else []
 
     def collect(self, future) -> None:
         """Take in a finished task: the node's state, those it recomputed, its events."""
@@ -262,7 +293,7 @@ class DaskExecution(Execution):
             if other != node_id and self.states[other].status in (Status.CACHED, Status.COMPUTED):
                 self.made_again.append(other)  # a value its worker lacked (memory-only)
             self.states[other] = state
-            if state.status == Status.COMPUTED and _memory_only(self.graph, other):
+            if state.status == Status.COMPUTED:
                 self.made_on[other] = result.worker
         for event in result.finished:
             self.emit(event)
@@ -292,8 +323,7 @@ class DaskExecution(Execution):
         state = self.states[node_id]
         state.hashes, state.warnings, state.files = theirs.hashes, theirs.warnings, theirs.files
         state.stored = theirs.stored
-        if _memory_only(self.graph, node_id):
-            self.made_on.setdefault(node_id, result.worker)
+        self.made_on.setdefault(node_id, result.worker)
         self._finish(node_id, Status.CACHED, 0.0, reason="computed for another variant")
 
 
@@ -318,7 +348,6 @@ def run_together(executions: list[DaskExecution],
                  targets: list[str] | None = None) -> list[float]:
     """Run several Dask executions on one client in one loop (see :class:`DaskExecution`);
     Ctrl-C cancels every outstanding task. Returns the seconds each took to finish."""
-    import time
 
     from distributed import wait
 
