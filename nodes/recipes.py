@@ -141,10 +141,6 @@ class Layer:
         return OutputRef(self.name)
 
 
-def _ref(value: str | OutputRef) -> str:
-    return str(value)
-
-
 def add_layer(graph: Graph, name: str, mode: str | LayerMode, source: str | OutputRef,
               source_mesh: str | OutputRef, target: str | OutputRef, markers: str | OutputRef,
               base: str | OutputRef | None = None, scribble: dict[str, Any] | None = None,
@@ -158,8 +154,8 @@ def add_layer(graph: Graph, name: str, mode: str | LayerMode, source: str | Outp
     -------
     Layer : references to every step's output (``layer["weights"]``, ``layer.gradients``)
     """
-    for spec in layer_specs(name, mode, _ref(source), _ref(source_mesh), _ref(target),
-                            _ref(markers), None if base is None else _ref(base), scribble, params):
+    for spec in layer_specs(name, mode, str(source), str(source_mesh), str(target), str(markers),
+                            None if base is None else str(base), scribble, params):
         graph.add(spec.id, spec.type, **spec.params, **spec.inputs)
     return Layer(name)
 

@@ -229,11 +229,8 @@ def dask_backend(args):
                          "(and give --cache DIR on storage every worker sees)")
     if args.workers is not None and not 1 <= args.workers <= 256:
         raise UsageError("--workers must be 1 to 256")
-    try:
-        from animsynth.runtime.distributed import DaskBackend, close_client, dask_client
-    except ImportError:
-        raise UsageError("--dask needs dask.distributed: pip install 'animsynth[distributed]'") \
-            from None
+    from animsynth.runtime.distributed import DaskBackend, close_client, dask_client
+
     address = None if args.dask == LOCAL_CLUSTER else args.dask
     try:
         client = dask_client(address, args.workers)

@@ -253,7 +253,7 @@ class DaskExecution(Execution):
     def _submit(self, node_id: str, reason: str):
         ancestors = nx.ancestors(self.dag, node_id)
         upstream = {n: self.states[n] for n in ancestors}
-        holders = self._placement(node_id, ancestors)
+        holders = self._placement(node_id)
         return self.client.submit(
             compute_task, self.remote_graph, node_id, self.states[node_id], reason, upstream,
             str(self.disk.root.resolve()),
@@ -261,13 +261,12 @@ class DaskExecution(Execution):
             key=f"animsynth-{node_id}-{uuid.uuid4().hex[:8]}", pure=False, retries=1,
             workers=holders or None, allow_other_workers=bool(holders))
 
-    def _placement(self, node_id: str, ancestors: set[str]) -> list[str]:
+    def _placement(self, node_id: str) -> list[str]:
         """Where a node should run: on the worker holding a memory-only value it needs
         (it cannot be loaded elsewhere), else where most of its inputs were computed
         (in that worker's memory, no disk read); anywhere when none is known."""
         inputs = scheduler.upstream(self.dag, node_id)
-        needed = [n for n in ancestors if n in self.made_on and _memory_only(self.graph, n)
-                  and n in inputs]
+        needed = [n for n in inputs if n in self.made_on and _memory_only(self.graph, n)]
         if needed:
             return [self.made_on[needed[0]]]
         held = [self.made_on[n] for n in inputs if n in self.made_on]
