@@ -137,8 +137,9 @@ def build_parser() -> argparse.ArgumentParser:
                        "time goes (cProfile, top functions) instead of the table")
     bench.add_argument("--data", metavar="DIR", help="the shared data folder "
                        "(default: ../shared/data beside the checkout)")
-    bench.add_argument("--distributed", action="store_true", help="instead: a sweep of 8 "
-                       "variants and graphs/monster.json, serial against Dask (--workers)")
+    bench.add_argument("--distributed", action="store_true", help="instead: two sweeps of 8 "
+                       "variants (horse->camel warp weights, monster seeds) and "
+                       "graphs/monster.json, serial against Dask (--workers)")
     bench.add_argument("--workers", type=int, default=2, metavar="N",
                        help="Dask workers for --distributed (default %(default)s)")
     studio = graph_command("studio", "a local web app to scribble layers with a brush and "
@@ -400,11 +401,14 @@ def command_bench(args) -> int:
 
     if not 1 <= args.repeats <= 4:
         raise UsageError("--repeats must be 1 to 4 (the bench has 8 distinct scribble changes)")
+    data = Path(args.data) if args.data else DEFAULT_DATA
     if args.distributed:
         from animsynth.apps.distributed_bench import run_distributed_bench
 
-        return run_distributed_bench(args.workers, args.repeats, args.json)
-    data = Path(args.data) if args.data else DEFAULT_DATA
+        if not (data / "horse-camel").is_dir():
+            raise UsageError(f"--data {str(data)!r}: no horse-camel folder there (the "
+                             "shared data of Sumner & Popovic); give its folder with --data")
+        return run_distributed_bench(args.workers, args.repeats, data, args.json)
     return run_bench(args.sizes, data, args.repeats, args.json, args.profile)
 
 

@@ -72,8 +72,14 @@ def dask_client(address: str | None, workers: int | None = None):
         return Client(address, timeout="10s")
     # Dask's nanny sets MALLOC_TRIM_THRESHOLD_ for its workers, which makes glibc hand
     # every large array back at once: monster.json's nodes computed 1.6x slower (10.6 s
-    # against 6.75 s of node time). Unset, workers allocate as a local run does.
-    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+    # against 6.75 s of node time). Unset, workers allocate as a local run does. A task
+    # runs on a worker's thread, not its main one, and glibc gives such threads arenas
+    # of their own that return memory to the system more eagerly than the main heap: one
+    # arena (MALLOC_ARENA_MAX=1) took a monster sweep's node time on one worker from
+    # 35.2 s to 31.0 s (28.1 s in a local run).
+    environ = {"MALLOC_TRIM_THRESHOLD_": None, "MALLOC_ARENA_MAX": 1}
+    with dask.config.set({f"distributed.nanny.pre-spawn-environ.{name}": value
+                          for name, value in environ.items()}):
         cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
                                processes=True, dashboard_address=":0")
     return Client(cluster)
@@ -88,7 +94,10 @@ def close_client(client) -> None:
 
 
 # -- the worker's side ------------------------------------------------------------------
-_worker_memory: dict[str, MemoryCache] = {}
+# One memory cache per worker, whatever the run's disk cache: its keys are recipe keys,
+# the same value under every root, and one per root grew without bound on a worker
+# that served many runs (the bench's: each on a fresh cache folder).
+_worker_memory = MemoryCache(WORKER_MEMORY_BYTES)
 _worker_disk: dict[str, DiskCache | None] = {}
 PROGRESS_INTERVAL_S = 0.2
 _worker_lock = threading.Lock()
@@ -135,7 +144,7 @@ def compute_task(graph: Graph, node_id: str, state: NodeState, reason: str,
     prefer_small_pages()  # as the client's session does: huge pages made fresh arrays 2x slower
     worker = get_worker()
     with _worker_lock:
-        memory = _worker_memory.setdefault(cache_root, MemoryCache(WORKER_MEMORY_BYTES))
+        memory = _worker_memory
         disk = _worker_disk.get(cache_root) or open_disk_cache(cache_root, disk_bytes)
         _worker_disk[cache_root] = disk
     finished: list[NodeFinished] = []
