@@ -13,11 +13,16 @@ float64 hit points (the studio's picking) recomputes them from the hit
 face, which Embree decides exactly up to float32 round-off at shared edges.
 
 open3d is imported here, lazily: importing it costs about 0.7 s, which
-commands that draw no picture should not pay.
+commands that draw no picture should not pay. Its Linux build links the
+system's libusb-1.0, which minimal images (Debian's slim, most CI machines)
+lack; the ``libusb-package`` wheel carries a copy, loaded first where the
+system has none, so that a plain ``pip install`` is enough, without root.
 """
 
 from __future__ import annotations
 
+import ctypes
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,14 +40,37 @@ def open3d_module():
     InvalidInput
         open3d is missing or cannot load its system libraries, saying what to install.
     """
+    _load_libusb()
     try:
         import open3d
     except (ImportError, OSError) as error:
         raise InvalidInput(
             f"open3d, which draws the pictures and picks faces, cannot be loaded ({error}); "
-            "on Debian or Ubuntu it needs: sudo apt-get install -y libusb-1.0-0; elsewhere: "
-            "pip install open3d") from None
+            "pip install libusb-package open3d, or on Debian or Ubuntu: apt-get install -y "
+            "libusb-1.0-0") from None
     return open3d
+
+
+def _load_libusb() -> None:
+    """Load libusb-1.0 for open3d: the system's, else libusb-package's copy.
+
+    A library loaded with RTLD_GLOBAL satisfies the same soname (libusb-1.0.so.0)
+    when open3d's own library is loaded next.
+    """
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        ctypes.CDLL("libusb-1.0.so.0", mode=ctypes.RTLD_GLOBAL)
+        return
+    except OSError:
+        pass
+    try:
+        import libusb_package
+    except ImportError:
+        return  # open3d's import then fails, and the message says what to install
+    path = libusb_package.get_library_path()
+    if path is not None:
+        ctypes.CDLL(str(path), mode=ctypes.RTLD_GLOBAL)
 
 
 @dataclass(frozen=True)
