@@ -13,6 +13,10 @@ the graph runs cold several times in fresh sessions (the node timings are
 medians over those runs), then, in one long-lived session as an interactive
 tool holds it, the scribble is changed and the pose edited several times;
 the ratio of a cold run to a scribble change is measured in that process.
+A scribble change is progressive, as the studio shows it: the frame on
+screen first (``first_frame_s``: the blending weights, that frame's blend
+and one solve, :class:`~animsynth.nodes.recipes.FramePreview`), then the
+whole animation (``scribble_change_s`` counts both).
 Last, the studio's model takes over that session for brush strokes and pose
 drags, the edits the studio makes.
 
@@ -35,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from animsynth.graph.model import Graph, OutputRef
-from animsynth.nodes.recipes import add_layer, add_transfer
+from animsynth.nodes.recipes import add_layer, add_transfer, frame_preview
 from animsynth.runtime.events import RunRecorder
 from animsynth.runtime.session import Session
 
@@ -61,6 +65,7 @@ ELEPHANT_LEGS = ([0.13, 0.2, 0.27, 0.25], [-0.13, 0.2, 0.27, 0.25],
                  [0.13, 0.2, -0.46, 0.25], [-0.13, 0.2, -0.46, 0.25])
 # Scribbles in the order the bench makes them: each selects other legs than the
 # ones before, so that no change can be answered from the cache.
+SCREEN_FRAME = 24  # the frame on screen when a scribble changes: solved first
 LAYER = "legs"  # the scribbled layer's name: its nodes are legs_warp, legs_scribble...
 LEG_SETS = ((0, 1), (2, 3), (0, 2), (1, 3), (0, 3), (1, 2), (0, 1, 2), (1, 2, 3), (0, 1, 2, 3))
 
@@ -125,10 +130,16 @@ def measure(size: str, data: Path, repeats: int) -> dict:
         seconds, per_node = timed_run(session, animation)
         colds.append(seconds)
         nodes.append(per_node)
-    changes, poses = [], []
+    changes, firsts, poses = [], [], []
+    preview = frame_preview(session.graph, "transfer")
     for spheres in scribbles[1:1 + 2 * repeats]:
+        # Progressive, as the studio shows a change: the frame on screen, then the rest.
         session.set(f"{LAYER}_scribble", "spheres", spheres)
-        changes.append(timed_run(session, animation)[0])
+        start = time.perf_counter()
+        needs = session.run(preview.nodes())
+        preview.solve(needs.__getitem__, SCREEN_FRAME)
+        firsts.append(time.perf_counter() - start)
+        changes.append(firsts[-1] + timed_run(session, animation)[0])
     timed_run(session, ["posed_frame"])  # the first pose edit also solves the weights' layer
     for i in range(2 * repeats):
         session.set("pose", "angle", 10.0 + 5.0 * (i + 1))
@@ -153,13 +164,15 @@ def measure(size: str, data: Path, repeats: int) -> dict:
         "factorization_s": node("transfer_system"),
         "solve_per_frame_s": node("transfer") / frames,
         "interpolate_per_frame_s": node(LAYER) / frames,
-        "cold_run_s": cold, "scribble_change_s": change,
+        "cold_run_s": cold, "first_frame_s": statistics.median(firsts),
+        "scribble_change_s": change,
         "pose_edit_s": statistics.median(poses), "cold_over_rescribble": cold / change,
         "studio_stroke_s": statistics.median(strokes) if strokes else None,
         "studio_pose_drag_s": statistics.median(drags) if drags else None,
         "gif_per_frame_s": gif,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-        "runs": {"cold_s": colds, "scribble_change_s": changes, "pose_edit_s": poses,
+        "runs": {"cold_s": colds, "first_frame_s": firsts, "scribble_change_s": changes,
+                 "pose_edit_s": poses,
                  "studio_stroke_s": strokes, "studio_pose_drag_s": drags},
     }
 
@@ -247,10 +260,10 @@ def table(results: dict) -> str:
     """The results beside the paper's Table 1, as text."""
     lines = [f"{'':9} {'tris':>7} {'fr':>3} {'src':>5} | {'blending s':>17} | {'factorize s':>17} | "
              f"{'solve ms/frame':>17} | {'warp':>5} {'corr':>5} {'interp':>6} | "
-             f"{'cold':>6} {'scribble':>8} {'ratio':>5} {'pose ms':>7} {'peak MB':>7} | "
+             f"{'cold':>6} {'first':>5} {'scribble':>8} {'ratio':>5} {'pose ms':>7} {'peak MB':>7} | "
              f"{'stroke':>6} {'drag':>5} {'gif':>5}",
              f"{'':9} {'':>7} {'':>3} {'':>5} | {'ours':>8} {'paper':>8} | {'ours':>8} {'paper':>8} | "
-             f"{'ours':>8} {'paper':>8} | {'s':>5} {'s':>5} {'ms/fr':>6} | {'s':>6} {'s':>8} "
+             f"{'ours':>8} {'paper':>8} | {'s':>5} {'s':>5} {'ms/fr':>6} | {'s':>6} {'ms':>5} {'s':>8} "
              f"{'':>5} {'':>7} {'':>7} | {'s':>6} {'ms':>5} {'ms/fr':>5}"]
     for size, r in results.items():
         _, blending, factorization, solve = PAPER.get(size, (0, np.nan, np.nan, np.nan))
@@ -260,7 +273,8 @@ def table(results: dict) -> str:
             f"{blending:8.3f} | {r['factorization_s']:8.3f} {factorization:8.3f} | "
             f"{1000 * r['solve_per_frame_s']:8.1f} {1000 * solve:8.1f} | {r['warp_s']:5.2f} "
             f"{r['correspondence_s']:5.2f} {1000 * r['interpolate_per_frame_s']:6.1f} | "
-            f"{r['cold_run_s']:6.2f} {r['scribble_change_s']:8.3f} {r['cold_over_rescribble']:5.1f} "
+            f"{r['cold_run_s']:6.2f} {1000 * r['first_frame_s']:5.1f} "
+            f"{r['scribble_change_s']:8.3f} {r['cold_over_rescribble']:5.1f} "
             f"{1000 * r['pose_edit_s']:7.1f} {r['peak_rss_mb']:7.0f} | "
             + (f"{r['studio_stroke_s']:6.3f} {1000 * r['studio_pose_drag_s']:5.1f}"
                if r["studio_stroke_s"] is not None else f"{'-':>6} {'-':>5}")

@@ -21,17 +21,29 @@ refer to node types through this module and not by string literals.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from animsynth.graph.model import Graph, NodeSpec, OutputRef
-from animsynth.nodes.kernels.layering import LayerMode, layer_mode
+from animsynth.nodes.kernels.layering import (
+    LayerMode,
+    LayerRecipe,
+    laid_frames,
+    layer_length,
+    layer_mode,
+    wrap_of,
+)
+from animsynth.nodes.kernels.pose import posed_gradients
+from animsynth.nodes.kernels.transfer import frame_solver
 from animsynth.nodes.steps.correspondence import Correspondence, MapGradients
 from animsynth.nodes.steps.creatures import CreatureMarkersNode, CreatureNode
 from animsynth.nodes.steps.gradients import Gradients
 from animsynth.nodes.steps.indicator import Indicator
 from animsynth.nodes.steps.io import LoadMarkers, SaveAnimation
-from animsynth.nodes.steps.layers import Blend, Compound
+from animsynth.nodes.steps.layers import Blend, Compound, LayerNode
 from animsynth.nodes.steps.partition import PartitionNode
 from animsynth.nodes.steps.pose import Pose
 from animsynth.nodes.steps.scribble import Scribble, Select
@@ -166,3 +178,85 @@ def add_transfer(graph: Graph, name: str, target: str | OutputRef, gradients: st
     Eq. 6 that turns laid gradients into the target's animation; returns the solve."""
     system = graph.add(f"{name}_system", TransferSystem.type_id, mesh=target)
     return graph.add(name, Transfer.type_id, system=system, gradients=gradients, **params)
+
+
+# -- the frame on screen first ------------------------------------------------------------
+@dataclass(frozen=True)
+class FramePreview:
+    """How the frame a user looks at is solved before the whole animation (progressive
+    results): the result's transfer and the layer nodes that lay its gradients, lowest
+    first, down to the gradients they were laid over (None: the rest pose)."""
+
+    transfer: NodeSpec
+    layers: tuple[NodeSpec, ...]
+    base: str | None
+
+    def refs(self) -> list[str]:
+        """The outputs the preview reads: the layers' inputs and the transfer's others."""
+        refs = [self.base] if self.base else []
+        for spec in self.layers:
+            refs += [str(ref) for port, ref in spec.input_refs() if port != "base"]
+        refs += [str(ref) for port, ref in self.transfer.input_refs() if port != "gradients"]
+        return refs
+
+    def nodes(self) -> list[str]:
+        """The nodes to run before :meth:`solve` (those of :meth:`refs`)."""
+        return list(dict.fromkeys(OutputRef.parse(ref).node for ref in self.refs()))
+
+    def solve(self, value: Callable[[str], Any], frame: int) -> np.ndarray:
+        """The result's vertices at ``frame``: one frame's blend a layer and one solve of
+        Eq. 6, equal to that frame of the whole run.
+
+        Parameters
+        ----------
+        value : callable(ref) -> the value of an output in :meth:`refs` (a run's result)
+        frame : int, a frame of the result; a later one is solved as the last
+
+        Returns
+        -------
+        (n, 3) float64 array
+        """
+        base = value(self.base) if self.base else None
+        n_frames = 1 if base is None else base.n_frames
+        recipes = []
+        for spec in self.layers:
+            params = {**{name: p.default for name, p in LayerNode.params.items()}, **spec.params}
+            layer = value(spec.inputs["layer"])
+            weights = (value(spec.inputs["weights"]) if "weights" in spec.inputs
+                       else np.ones(layer.n_faces))
+            recipe = LayerRecipe(None, layer, np.asarray(weights, np.float64),
+                                 layer_mode(spec.type), int(params["start"]),
+                                 float(params["speed"]), wrap_of(params["wrap"]),
+                                 int(params["fade"]))
+            recipes.append(recipe)
+            # The output length of each layer node (apply_layer's rule).
+            n_frames = params["frames"] or max(n_frames, layer_length(
+                layer.n_frames, recipe.start, recipe.speed, recipe.wrap, recipe.fade))
+        frame = min(max(int(frame), 0), n_frames - 1)
+        gradients = laid_frames(base, recipes, frame, frame + 1).matrices
+        inputs = dict(self.transfer.inputs)
+        refs = inputs.get("weights", [])
+        weights = [value(ref) for ref in (refs if isinstance(refs, list) else [refs])]
+        optional = {port: value(inputs[port]) if port in inputs else None
+                    for port in ("base", "source", "correspondence", "rotations")}
+        if optional["rotations"] is not None:
+            gradients = posed_gradients(gradients, optional["rotations"])
+        solve = frame_solver(value(inputs["system"]), n_frames, optional["base"], weights,
+                             optional["source"], optional["correspondence"],
+                             bool(self.transfer.params.get("root_motion", False)))
+        return solve(gradients, np.array([frame]))[0]
+
+
+def frame_preview(graph: Graph, result: str) -> FramePreview | None:
+    """The :class:`FramePreview` of a transfer node, or None when its gradients are not
+    laid by layer nodes (a plain transfer: nothing to gain) or it solves chosen frames."""
+    transfer = graph.nodes[result]
+    if transfer.type != TRANSFER_TYPE or transfer.params.get("frames") is not None:
+        return None
+    layers: list[NodeSpec] = []
+    below: str | None = transfer.inputs.get("gradients")
+    while below is not None and graph.nodes[OutputRef.parse(below).node].type in LAYER_TYPES:
+        spec = graph.nodes[OutputRef.parse(below).node]
+        layers.insert(0, spec)
+        below = spec.inputs.get("base")
+    return FramePreview(transfer, tuple(layers), below) if layers else None

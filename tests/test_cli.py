@@ -218,11 +218,13 @@ def test_bench_measures_a_size_and_writes_the_json_outside_checks_read(tmp_path)
     assert abs(dino["triangles"] - 20000) < 1000 and dino["frames"] == 48
     assert dino["source"] == "procedural"
     seconds = ["warp_s", "correspondence_s", "blend_weights_s", "factorization_s",
-               "solve_per_frame_s", "interpolate_per_frame_s", "cold_run_s", "scribble_change_s",
+               "solve_per_frame_s", "interpolate_per_frame_s", "cold_run_s", "first_frame_s",
+               "scribble_change_s",
                "pose_edit_s", "studio_stroke_s", "studio_pose_drag_s", "gif_per_frame_s"]
     assert all(dino[key] > 0 for key in seconds), dino
     assert dino["cold_over_rescribble"] == pytest.approx(dino["cold_run_s"] / dino["scribble_change_s"])
-    assert dino["cold_run_s"] > dino["scribble_change_s"] > dino["pose_edit_s"]
+    assert dino["cold_run_s"] > dino["scribble_change_s"] > dino["first_frame_s"]
+    assert dino["scribble_change_s"] > dino["pose_edit_s"]
     assert 0 < dino["peak_rss_mb"] < 24 * 1024
     # The table beside the paper's: the paper's Dino blending time is printed with ours.
     assert "dino" in run.stdout and "1.063" in run.stdout

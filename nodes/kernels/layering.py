@@ -31,8 +31,8 @@ than the output, and a base that is held, are reported through ``warn``.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 from enum import Enum
 
 import numpy as np
@@ -627,6 +627,37 @@ def apply_layer(base: PolarGradients | None, layer: PolarGradients, weights: np.
     if not _plays_on(recipe, n_frames):
         return laid
     return LayeredGradients(laid.matrices, laid.rotations, recipe)
+
+
+def laid_frames(base: PolarGradients | None, layers: Sequence[LayerRecipe], first: int,
+                end: int) -> PolarGradients:
+    """Output frames ``first`` to ``end - 1`` of layers laid one over another, alone.
+
+    What a stack of :func:`apply_layer` calls gives for those frames, without
+    computing the others: each layer's base is the stack below it, played for
+    just those frames (:func:`played` through a recipe with no stored frame).
+    A preview of the frame on screen costs one frame's blend a layer instead
+    of the whole animation's.
+
+    Parameters
+    ----------
+    base : PolarGradients, (k_b, m), under the lowest layer; None for the rest pose
+    layers : LayerRecipe, lowest first; their own ``base`` is ignored
+    first, end : int, 0 <= first < end
+
+    Returns
+    -------
+    PolarGradients, (end - first, m)
+    """
+    if not layers or not 0 <= first < end:
+        raise InvalidInput(f"frames {first} to {end - 1} of {len(layers)} layers: need at "
+                           "least one layer and 0 <= first < end")
+    below, recipe = base, None
+    for layer in layers:
+        recipe = replace(layer, base=below)
+        n_faces = layer.layer.n_faces
+        below = LayeredGradients(np.empty((0, n_faces, 3, 3)), None, recipe)
+    return _laid_frames(recipe, first, end, None, "this layer")
 
 
 MAX_OUTPUT_FRAMES = 100_000
