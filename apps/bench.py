@@ -137,7 +137,7 @@ def measure(size: str, data: Path, repeats: int) -> dict:
         session.set(f"{LAYER}_scribble", "spheres", spheres)
         start = time.perf_counter()
         needs = session.run(preview.nodes())
-        preview.solve(needs.__getitem__, SCREEN_FRAME)
+        preview.solve(needs, SCREEN_FRAME)
         firsts.append(time.perf_counter() - start)
         changes.append(firsts[-1] + timed_run(session, animation)[0])
     timed_run(session, ["posed_frame"])  # the first pose edit also solves the weights' layer

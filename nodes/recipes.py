@@ -21,7 +21,6 @@ refer to node types through this module and not by string literals.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -203,19 +202,26 @@ class FramePreview:
         """The nodes to run before :meth:`solve` (those of :meth:`refs`)."""
         return list(dict.fromkeys(OutputRef.parse(ref).node for ref in self.refs()))
 
-    def solve(self, value: Callable[[str], Any], frame: int) -> np.ndarray:
+    def solve(self, values: Any, frame: int) -> np.ndarray:
         """The result's vertices at ``frame``: one frame's blend a layer and one solve of
         Eq. 6, equal to that frame of the whole run.
 
         Parameters
         ----------
-        value : callable(ref) -> the value of an output in :meth:`refs` (a run's result)
+        values : the outputs of :meth:`refs` by reference, e.g. the result of a run of
+            :meth:`nodes` (``session.run(preview.nodes())``) or a dict
         frame : int, a frame of the result; a later one is solved as the last
 
         Returns
         -------
         (n, 3) float64 array
+
+        Examples
+        --------
+        >>> preview = frame_preview(session.graph, "result")          # doctest: +SKIP
+        >>> vertices = preview.solve(session.run(preview.nodes()), 24)  # doctest: +SKIP
         """
+        value = values.__getitem__
         base = value(self.base) if self.base else None
         n_frames = 1 if base is None else base.n_frames
         recipes = []

@@ -72,7 +72,7 @@ def test_the_frame_on_screen_is_that_frame_of_the_whole_run(monster_session):
     needs = session.run(preview.nodes())
     # Only what the preview reads ran: no layer node, no transfer.
     assert not {"wings", "legs", "arms", "animation"} & set(needs.statuses)
-    frames = {frame: preview.solve(needs.__getitem__, frame) for frame in (0, 4, 23, 47)}
+    frames = {frame: preview.solve(needs, frame) for frame in (0, 4, 23, 47)}
     whole = session.run(["animation"])["animation"].frames
     for frame, vertices in frames.items():
         np.testing.assert_allclose(vertices, whole[frame], rtol=0, atol=1e-10)
