@@ -385,6 +385,9 @@ def retimed(gradients: PolarGradients, lower: np.ndarray, upper: np.ndarray,
     between = np.flatnonzero(fraction > 0)
     if len(between) == 0 and np.array_equal(lower, np.arange(gradients.n_frames)):
         return gradients  # shown frame for frame
+    if len(between) == 0:
+        # Whole frames keep their polar rotations: blending them needs no decomposition.
+        return gradients.take_frames(lower)
     matrices = gradients.matrices[lower]
     everywhere = np.ones(gradients.n_faces)
     for j in between:

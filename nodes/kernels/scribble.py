@@ -76,7 +76,8 @@ def faces_in_spheres(points: np.ndarray, centers: np.ndarray, radii: np.ndarray)
     """
     inside = np.zeros(len(points), dtype=bool)
     for center, radius in zip(centers, radii):
-        inside |= np.sum((points - center) ** 2, axis=1) <= radius * radius
+        offset = points - center
+        inside |= np.einsum("ij,ij->i", offset, offset) <= radius * radius
     return inside
 
 
@@ -133,7 +134,8 @@ def scribble_mask(
     m = len(faces)
     mask = np.zeros(m, dtype=bool)
     mask[_indices(face_ids, m, "face")] = True
-    mask |= faces_using_vertices(faces, np.asarray(vertex_ids), len(vertices))
+    if len(vertex_ids):
+        mask |= faces_using_vertices(faces, np.asarray(vertex_ids), len(vertices))
     if len(spheres) or len(strokes):
         centroids = face_centroids(vertices, faces)
     if len(spheres):
