@@ -11,6 +11,7 @@ edit computes stays in that test's model. No test sees another's edits.
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 from typing import Any
@@ -20,11 +21,14 @@ import numpy as np
 from animsynth.apps.studio import StudioModel
 from animsynth.graph import load_graph
 from animsynth.nodes.kernels.camera import Camera, camera_at
+from animsynth.nodes.kernels.picking import brush_faces
 from animsynth.runtime.cache import Entry, MemoryCache
 from animsynth.runtime.session import Session
 
 ROOT = Path(__file__).resolve().parents[1]
 MONSTER = ROOT / "graphs" / "monster.json"
+# Where the monster's front left leg is, and a radius that covers most of it.
+FRONT_LEFT_LEG = (np.array([0.42, 0.4, 0.2]), 0.3)
 # OpenCV's camera frame seen from above: camera x is world x, camera y (down the
 # screen) is world -y, the camera looks down world -z.
 LOOKING_DOWN = np.diag([1.0, -1.0, -1.0])
@@ -76,14 +80,37 @@ class ForkedMemory(MemoryCache):
         return own if own is not None else self.template.load(key, hashes)
 
 
+def forked_session(path: Path, template: StudioModel | None = None) -> Session:
+    """A memory-only session over the graph file, forked from ``template``'s run when given."""
+    session = Session(load_graph(path), cache_dir=False)
+    if template is not None:
+        session.memory = ForkedMemory(template.session.memory)
+    return session
+
+
 def monster_session(folder: Path, template: StudioModel | None = None) -> Session:
     """A session over a fresh copy of monster.json in ``folder`` (which the studio may
     write to), memory only; forked from ``template``'s run when given."""
     shutil.copy(MONSTER, folder / "monster.json")
-    session = Session(load_graph(folder / "monster.json"), cache_dir=False)
-    if template is not None:
-        session.memory = ForkedMemory(template.session.memory)
-    return session
+    return forked_session(folder / "monster.json", template)
+
+
+# The monster's nodes that make a plain transfer of the legs' source onto it: no layer.
+PLAIN_NODES = ("monster", "legs_source", "legs_gradients", "legs_markers", "legs_warp",
+               "legs_correspondence", "legs_mapped", "transfer_system", "animation")
+
+
+def plain_monster(folder: Path) -> Path:
+    """``folder/plain.json``: the quadruped's gallop transferred onto the monster, no
+    scribble or layer node (a graph like graphs/horse-camel.json, on the template's
+    meshes, so that a forked session finds its values cached)."""
+    nodes = json.loads(MONSTER.read_text())["nodes"]
+    plain = {node_id: nodes[node_id] for node_id in PLAIN_NODES}
+    plain["animation"] = {**plain["animation"], "inputs": {"system": "transfer_system",
+                                                            "gradients": "legs_mapped"}}
+    path = folder / "plain.json"
+    path.write_text(json.dumps({"animsynth": 1, "nodes": plain}, indent=1))
+    return path
 
 
 def monster_model(folder: Path, template: StudioModel | None = None) -> StudioModel:
@@ -106,6 +133,15 @@ def ray_onto(model: StudioModel, face: int) -> tuple[np.ndarray, np.ndarray]:
 def computed(edit: Any) -> set[str]:
     """The nodes the run after an edit computed."""
     return {n for n, status in edit.result.statuses.items() if status == "computed"}
+
+
+def part_at(model: StudioModel, layer: str, ball: tuple[np.ndarray, float]) -> np.ndarray:
+    """The faces of the stiff part of a layer's partition that most faces within a ball
+    (centre, radius) on the target belong to."""
+    mesh = model.target_mesh()
+    parts = model.value(model.chains[layer].partition).parts
+    near = brush_faces(mesh.vertices, mesh.faces, *ball)
+    return np.flatnonzero(parts == np.bincount(parts[near][parts[near] >= 0]).argmax())
 
 
 def largest_part(model: StudioModel, layer: str) -> np.ndarray:

@@ -7,7 +7,9 @@ settled picture), never for fixed times.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import re
 import time
 from io import BytesIO
 from pathlib import Path
@@ -16,10 +18,11 @@ import networkx as nx
 import numpy as np
 import pytest
 from PIL import Image
-from studiotools import monster_session
+from studiotools import FRONT_LEFT_LEG, forked_session, monster_session, part_at, plain_monster
 
+from animsynth.graph import load_graph
 from animsynth.nodes.kernels.mesh import face_centroids
-from animsynth.nodes.kernels.picking import brush_faces, pick_face
+from animsynth.nodes.kernels.picking import pick_face, stroke_faces
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -49,6 +52,15 @@ def wait_for(condition, seconds: float = 300.0) -> bool:
     return False
 
 
+def new_page(browser):
+    """A page (a tab of its own: another viser client) of the size the pictures are made at."""
+    page = browser.new_page(viewport={"width": 1280, "height": 800})
+    # Playwright's 30 s default fails screenshots on a loaded machine; a watchdog only,
+    # the test waits on what the page shows.
+    page.set_default_timeout(300_000)
+    return page
+
+
 @pytest.fixture
 def browser_page():
     """A page of Debian's chromium driven by Playwright; skips when either is missing."""
@@ -60,39 +72,69 @@ def browser_page():
     with playwright_api.sync_playwright() as playwright:
         browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
         try:
-            page = browser.new_page(viewport={"width": 1280, "height": 800})
-            # Playwright's 30 s default fails screenshots on a loaded machine; a watchdog
-            # only, the test waits on what the page shows.
-            page.set_default_timeout(300_000)
-            yield page
+            yield new_page(browser)
         finally:
             browser.close()
 
 
-@pytest.fixture
-def served_monster(browser_page, studio_template, tmp_path):
-    """The studio on a fresh copy of monster.json (its caches forked from the template run),
-    open in the browser page, playback held so that pictures compare; yields (app, page,
-    the camera the page reported)."""
+@contextlib.contextmanager
+def served(session, page, graph_name: str):
+    """The studio on a session of the graph file ``graph_name``, open in the page, playback
+    held so that pictures compare; yields (app, the page's tab, the camera the page
+    reported)."""
     from animsynth.apps.studio import serve
 
-    app = serve(monster_session(tmp_path, studio_template), port=18765)
+    app = serve(session, port=18765, graph_name=graph_name)
     try:
-        browser_page.goto(f"http://127.0.0.1:{app.port}/")
-        # Pixels are computed from the camera the page reports: wait until it reports the
-        # studio's framing, not the default it starts with.
-        assert wait_for(lambda: any(np.allclose(c.camera.position, app.server.initial_camera.position,
-                                                atol=1e-3) for c in app.server.get_clients().values())), \
-            "the page never reported the studio's camera"
+        tab = open_tab(app, page)
         app.playing.value = False
-        yield app, browser_page, next(iter(app.server.get_clients().values())).camera
+        yield app, tab, tab.client.camera
     finally:
         app.stop()
 
 
-def test_painting_in_the_browser_recomputes_downstream_and_replays(served_monster, tmp_path):
-    app, page, camera = served_monster
-    app.tool.value, app.radius.value = "erase", 0.8
+def open_tab(app, page):
+    """Open the studio in a page and return the page's :class:`Tab` once it reports the
+    studio's camera (pixels are computed from it) and its controls are built."""
+    known = set(app.tabs)
+    page.goto(f"http://127.0.0.1:{app.port}/")
+    # The notifications (software rendering...) would cover the scene in pictures.
+    page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
+
+    def ready():
+        new = [tab for client_id, tab in list(app.tabs.items()) if client_id not in known]
+        return new and np.allclose(new[0].client.camera.position,
+                                   app.server.initial_camera.position, atol=1e-3) and new[0]
+    assert wait_for(ready), "the page never reported the studio's camera"
+    return ready()
+
+
+@pytest.fixture
+def served_monster(browser_page, studio_template, tmp_path):
+    """The studio on a fresh copy of monster.json (its caches forked from the template run);
+    yields (app, the page's tab, page, camera)."""
+    with served(monster_session(tmp_path, studio_template), browser_page,
+                "monster.json") as (app, tab, camera):
+        yield app, tab, browser_page, camera
+
+
+def drag(page, tab, path) -> None:
+    """Drag along pixel positions, each move made once the one before reached the tab.
+
+    Few moves: a software-rendering browser takes most of a second for each, and viser
+    sends drag moves at most 20 times a second, the latest when it can."""
+    page.mouse.move(*path[0])
+    page.mouse.down()
+    for point in path[1:]:
+        received = len(tab.stroke)
+        page.mouse.move(*point)
+        assert wait_for(lambda received=received: len(tab.stroke) > received), \
+            "a drag move never reached the server"
+
+
+def test_painting_in_the_browser_recomputes_downstream_replays_and_undoes(served_monster, tmp_path):
+    app, tab, page, camera = served_monster
+    tab.tool.value, tab.radius.value = "erase", 0.8
     model = app.model
     before = model.graph.nodes["wings_scribble"].to_json()
     frames_before = model.animation().frames.copy()
@@ -101,7 +143,7 @@ def test_painting_in_the_browser_recomputes_downstream_and_replays(served_monste
 
     x, y = to_pixels(camera, np.array([-0.1, 1.55, 0.85]))  # the left wing's sphere
     page.mouse.click(x, y)
-    assert wait_for(lambda: "erased" in app.status.content), "the click did not paint"
+    assert wait_for(lambda: "erased" in tab.status.content), "the click did not paint"
     assert model.graph.nodes["wings_scribble"].to_json() != before
 
     computed = {n for n, s in model.last.statuses.items() if s == "computed"}
@@ -111,51 +153,80 @@ def test_painting_in_the_browser_recomputes_downstream_and_replays(served_monste
     np.testing.assert_allclose(app.result_handle.vertices,
                                model.animation().frames[app.frame], atol=1e-5)
 
-    shot_after = settled_shot(canvas, tmp_path / "after.png", unlike=shot_before)
-    pixels = [np.asarray(Image.open(BytesIO(shot)).convert("L"), dtype=float)
-              for shot in (shot_before, shot_after)]
+    shot_erased = settled_shot(canvas, tmp_path / "after.png", unlike=shot_before)
+    pixels = [grey(shot) for shot in (shot_before, shot_erased)]
     assert pixels[1].std() > 5, "the canvas is blank"
     assert np.abs(pixels[1] - pixels[0]).max() > 50, "the picture did not change"
 
     # A drag along the front left leg paints the legs layer: one stroke, one run.
-    app.layer.value, app.tool.value, app.radius.value = "legs_scribble", "paint", 0.12
+    tab.layer.value, tab.tool.value, tab.radius.value = "legs_scribble", "paint", 0.12
+    shot_unpainted = settled_shot(canvas, unlike=shot_erased)  # the legs' markers drawn
     legs_before = model.graph.nodes["legs_scribble"].to_json()
-    # Few pointer moves: a software-rendering browser takes most of a second for each.
-    path = [to_pixels(camera, np.array([0.42, y, 0.32])) for y in np.linspace(0.25, 0.9, 4)]
-    page.mouse.move(*path[0])
-    page.mouse.down()
-    for point in path[1:]:
-        # viser sends drag moves at most 20 times a second, the latest when it can: each
-        # move is made once the one before has reached the server.
-        received = len(app.stroke)
-        page.mouse.move(*point)
-        assert wait_for(lambda received=received: len(app.stroke) > received), \
-            "a drag move never reached the server"
+    erased_frames = model.animation().frames
+    drag(page, tab, [to_pixels(camera, np.array([0.42, y, 0.32])) for y in np.linspace(0.25, 0.9, 4)])
     page.mouse.up()
-    assert wait_for(lambda: "painted" in app.status.content), "the drag did not paint"
+    assert wait_for(lambda: "painted" in tab.status.content), "the drag did not paint"
     assert model.graph.nodes["legs_scribble"].to_json() != legs_before
     computed = {n for n, s in model.last.statuses.items() if s == "computed"}
     assert computed <= nx.descendants(model.graph.dag, "legs_scribble") | {"legs_scribble"}
+    painted_graph, painted_frames = model.graph.to_json(), model.animation().frames
+    assert app.history.content.index("paint") < app.history.content.index("erase")
 
     # The README's pictures: the scribbles with the result, then the partition overlay.
-    page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
     # They go to docs/ when ANIMSYNTH_WRITE_DOCS=1, so that a plain test run leaves the
     # checkout as it was.
     pictures = DOCS if os.environ.get("ANIMSYNTH_WRITE_DOCS") == "1" else tmp_path
     scribbles = settled_shot(page, pictures / "studio-scribbles.png")
-    app.overlay.value = "partitions"
+    tab.overlay.value = "partitions"
     settled_shot(page, pictures / "studio-partitions.png", unlike=scribbles)
     for name in ("studio-scribbles.png", "studio-partitions.png"):
-        grey = np.asarray(Image.open(pictures / name).convert("L"), dtype=float)
-        assert grey.std() > 5, f"{name} is blank"
+        assert grey((pictures / name).read_bytes()).std() > 5, f"{name} is blank"
+    partitions = settled_shot(canvas)
+    tab.overlay.value = "scribbles"
+    shot_painted = settled_shot(canvas, unlike=partitions)
+
+    # Ctrl+Z takes the stroke back: the scribble's parameters as they were, so the cache
+    # answers and the result is the earlier one bit for bit; the picture is the earlier one.
+    page.keyboard.press("Control+z")
+    assert wait_for(lambda: "undo: paint" in tab.status.content), tab.status.content
+    assert model.graph.nodes["legs_scribble"].to_json() == legs_before
+    assert {n for n, s in model.last.statuses.items() if s == "computed"} == set()
+    np.testing.assert_array_equal(model.animation().frames, erased_frames)
+    np.testing.assert_array_equal(app.result_handle.vertices,
+                                  erased_frames[app.frame].astype(np.float32))
+    shot_undone = settled_shot(canvas, unlike=shot_painted)
+    assert changed_blocks(shot_painted, shot_unpainted) >= 10, "the stroke did not show"
+    assert changed_blocks(shot_undone, shot_unpainted) <= 2, \
+        "the undone picture is not the one before the stroke"
+    assert "paint" in app.run_report.content and "nothing recomputed" in app.run_report.content
+
+    # ... and the redo button brings it back.
+    page.get_by_role("button", name="redo").click()
+    assert wait_for(lambda: "redo: paint" in tab.status.content), tab.status.content
+    assert model.graph.to_json() == painted_graph
+    np.testing.assert_array_equal(model.animation().frames, painted_frames)
+
+
+def grey(shot: bytes) -> np.ndarray:
+    """A screenshot as grey levels."""
+    return np.asarray(Image.open(BytesIO(shot)).convert("L"), dtype=float)
+
+
+def changed_blocks(shot: bytes, other: bytes, size: int = 8) -> int:
+    """How many ``size``-pixel squares of the scene (the control panel on its right left
+    out) differ in mean colour between two pictures: a change of paint, not the pixel
+    or so by which edges move when a mesh is drawn again."""
+    def pooled(picture: bytes) -> np.ndarray:
+        rgb = np.asarray(Image.open(BytesIO(picture)).convert("RGB"), dtype=float)
+        rows, columns = rgb.shape[0] // size, int(0.7 * rgb.shape[1]) // size
+        return rgb[:rows * size, :columns * size].reshape(rows, size, columns, size, 3) \
+            .mean(axis=(1, 3))
+    return int((np.abs(pooled(shot) - pooled(other)).max(axis=2) > 20).sum())
 
 
 def settled_shot(locator, path: Path | None = None, unlike: bytes | None = None) -> bytes:
     """A screenshot once the page has drawn: not blank, the same twice running, and
     (given ``unlike``) different from an earlier one; waits as long as drawing takes."""
-    def grey(shot: bytes) -> np.ndarray:
-        return np.asarray(Image.open(BytesIO(shot)).convert("L"), dtype=float)
-
     shots = [locator.screenshot()]
 
     def settled() -> bool:
@@ -191,45 +262,179 @@ def frontmost(points: np.ndarray, camera) -> int:
 
 
 def test_markers_and_a_pose_edit_by_clicks_in_the_browser(served_monster):
-    app, page, camera = served_monster
+    app, tab, page, camera = served_monster
     model = app.model
     canvas = page.locator("canvas[data-engine]")
     settled_shot(canvas)  # the meshes arrived and drew
 
     # A marker pair: a vertex of the legs' source (drawn at rest in the row below), then
     # one of the target.
-    app.layer.value, app.tool.value = "legs_scribble", "markers"
+    tab.layer.value, tab.tool.value = "legs_scribble", "markers"
     settled_shot(canvas)  # the sources redrawn at rest, where markers are placed
     source = model.value(model.chain("legs_scribble", "source_mesh").source_mesh)
     on_screen = source.vertices + app.source_offsets()["legs_scribble"]
     pairs_before = len(model.markers("legs_scribble"))
     page.mouse.click(*to_pixels(camera, on_screen[frontmost(on_screen, camera)]))
-    assert wait_for(lambda: "source vertex" in app.status.content), app.status.content
+    assert wait_for(lambda: "source vertex" in tab.status.content), tab.status.content
     target = model.target_mesh().vertices
     page.mouse.click(*to_pixels(camera, target[frontmost(target, camera)]))
-    assert wait_for(lambda: "marker pair added" in app.status.content), app.status.content
+    assert wait_for(lambda: "marker pair added" in tab.status.content), tab.status.content
     assert len(model.markers("legs_scribble")) == pairs_before + 1
     assert model.graph.nodes["legs_markers"].type == "load_markers"
 
     # A pose edit: click the front of the front left leg, turn it, commit it.
-    app.tool.value = "pose"
+    tab.tool.value = "pose"
     settled_shot(canvas)
     mesh = model.target_mesh()
-    parts = model.value("legs_partition").parts
-    leg = brush_faces(mesh.vertices, mesh.faces, [0.42, 0.4, 0.2], 0.3)
-    part = np.bincount(parts[leg][parts[leg] >= 0]).argmax()
-    faces = np.flatnonzero(parts == part)
+    faces = part_at(model, "legs_scribble", FRONT_LEFT_LEG)
     page.mouse.click(*to_pixels(camera, visible_point_of(mesh, faces, camera)))
-    assert wait_for(lambda: "pose:" in app.status.content), app.status.content
-    app.angle.value = 40.0
-    assert wait_for(lambda: "40 degrees" in app.status.content), app.status.content
+    assert wait_for(lambda: "pose:" in tab.status.content), tab.status.content
+    tab.angle.value = 40.0
+    assert wait_for(lambda: "40 degrees" in tab.status.content), tab.status.content
     shown = np.asarray(app.result_handle.vertices)
     assert not np.allclose(shown, model.animation().frames[app.frame], atol=1e-3)
     page.get_by_role("button", name="commit pose").click()
-    assert wait_for(lambda: "pose committed" in app.status.content), app.status.content
+    assert wait_for(lambda: "pose committed" in tab.status.content), tab.status.content
     rotations = model.graph.nodes[model.result_node].inputs["rotations"]
     assert model.graph.nodes[rotations].type == "pose"
     # The committed result shows, on its frame, what the preview showed.
     np.testing.assert_allclose(model.animation().frames[app.frame], shown, atol=1e-4)
 
 
+
+
+def test_two_tabs_paint_at_once_each_its_own_stroke_and_a_tab_closed_mid_drag_paints_nothing(
+        served_monster):
+    app, tab_a, page_a, camera = served_monster
+    page_b = new_page(page_a.context.browser)
+    tab_b = open_tab(app, page_b)
+    model = app.model
+    mesh = model.target_mesh()
+    # One layer, a brush each: the tabs' tools, layers and radii are their own.
+    tab_a.layer.value = tab_b.layer.value = "arms_scribble"
+    tab_a.radius.value, tab_b.radius.value = 0.05, 0.1
+    assert tab_a.tool.value == tab_b.tool.value == "paint"
+    before = np.asarray(model.value("arms_scribble")).copy()
+
+    # Along the horse body's flank, which faces the camera: A the back, B the front. Both
+    # buttons are held at once and the moves alternate, so each stroke is under way while
+    # the other one grows.
+    paths = {tab: [to_pixels(camera, np.array([x, 1.05, 0.29])) for x in np.linspace(*xs, 3)]
+             for tab, xs in ((tab_a, (-0.4, -0.2)), (tab_b, (0.0, 0.2)))}
+    pages = {tab_a: page_a, tab_b: page_b}
+    for tab, page in pages.items():
+        page.mouse.move(*paths[tab][0])
+        page.mouse.down()
+    for step in (1, 2):
+        for tab, page in pages.items():
+            received = len(tab.stroke)
+            page.mouse.move(*paths[tab][step])
+            assert wait_for(lambda tab=tab, received=received: len(tab.stroke) > received), \
+                "a drag move never reached the server"
+    strokes = {tab: list(tab.stroke) for tab in pages}
+    for page in pages.values():
+        page.mouse.up()
+    assert wait_for(lambda: all("painted" in tab.status.content for tab in pages)
+                    and not app.running), [tab.status.content for tab in pages]
+
+    faces = {tab: stroke_faces(mesh.vertices, mesh.faces, rays, float(tab.radius.value))
+             for tab, rays in strokes.items()}
+    assert len(np.setdiff1d(faces[tab_a], faces[tab_b])) and len(np.setdiff1d(faces[tab_b],
+                                                                              faces[tab_a]))
+    expected = before.copy()
+    for stroke in faces.values():
+        expected[stroke] = True
+    np.testing.assert_array_equal(model.value("arms_scribble"), expected)
+    assert [name.split()[0] for name in model.history.names(2)[0]] == ["paint", "paint"]
+    # The other tab sees the edits too: the history lists both strokes on each page.
+    for page in pages.values():
+        assert wait_for(lambda page=page: page.locator("li", has_text=re.compile(
+            r"paint \d+ faces of arms_scribble")).count() == 2)
+
+    # B presses, drags over faces not painted yet, and is closed before it lets go: its
+    # stroke is never applied.
+    graph, edits = model.graph.to_json(), len(model.history.done)
+    drag(page_b, tab_b, [to_pixels(camera, np.array([x, 1.2, 0.29])) for x in (0.0, 0.2)])
+    unfinished = stroke_faces(mesh.vertices, mesh.faces, tab_b.stroke, float(tab_b.radius.value))
+    assert not np.asarray(model.value("arms_scribble"))[unfinished].all()
+    page_b.close()
+    assert wait_for(lambda: tab_b.client_id not in app.tabs and not app.running)
+    assert model.graph.to_json() == graph and len(model.history.done) == edits
+
+
+def test_a_graph_without_layers_gets_one_layer_per_double_click_warns_and_saves_as_asked(
+        browser_page, studio_template, tmp_path):
+    from animsynth.apps.studio.app import NO_LAYER
+
+    path = plain_monster(tmp_path)
+    opened = path.read_bytes()
+    page = browser_page
+    with served(forked_session(path, studio_template), page, path.name) as (app, tab, camera):
+        model = app.model
+        assert model.layers == [] and tab.layer.value == NO_LAYER
+        assert "no layer yet" in tab.status.content
+
+        # A double click on "add layer" adds one layer. While the first click's edit
+        # runs (held here: the test has the model), the second is refused, the buttons
+        # are disabled, and the page says so.
+        clicks = []
+
+        async def counted(event) -> None:  # after the studio's own callback, in order
+            clicks.append(event.client_id)
+
+        app.add_layer.on_click(counted)
+        assert app.new_source.value == "legs_source"  # the source it transfers, offered
+        app.new_mode.value = "compound"
+        add_layer = page.get_by_role("button", name="add layer")
+        with model.lock:
+            add_layer.dblclick()
+            assert wait_for(lambda: len(clicks) == 2), "the clicks never reached the server"
+            assert "busy with add layer" in tab.status.content, tab.status.content
+            assert wait_for(lambda: add_layer.is_disabled() and page.get_by_text(
+                re.compile("working: add layer")).count() > 0), "the page shows no busy state"
+        assert wait_for(lambda: "added layer" in tab.status.content and not app.running), \
+            tab.status.content
+        assert model.layers == ["layer_scribble"] and tab.layer.value == "layer_scribble"
+        # A quick edit is over before the second click arrives: that is one click too.
+        assert wait_for(lambda: add_layer.is_enabled())
+        add_layer.dblclick()
+        assert wait_for(lambda: len(clicks) == 4 and not app.running
+                        and "added layer `layer2`" in tab.status.content), tab.status.content
+        assert model.layers == ["layer_scribble", "layer2_scribble"]
+        assert [name.split()[0] for name in model.history.names(5)[0]] == ["add", "add"]
+        layer = tab.layer.value
+
+        # A dab far smaller than the body's stiff part selects nothing: the engine says why.
+        tab.radius.value = 0.02
+        page.mouse.click(*to_pixels(camera, np.array([-0.2, 1.05, 0.29])))
+        assert wait_for(lambda: "painted" in tab.status.content), tab.status.content
+        assert "selects none" in tab.status.content
+        assert wait_for(lambda: page.get_by_text(re.compile("selects none")).count() > 0)
+
+        # A dab over the front left leg selects it, and the compounded gallop moves it more.
+        frames = model.animation().frames
+        leg = part_at(model, layer, FRONT_LEFT_LEG)
+        tab.radius.value = 0.35
+        page.mouse.click(*to_pixels(camera, visible_point_of(model.target_mesh(), leg, camera)))
+        assert wait_for(lambda: len(model.history.done) == 4 and not app.running)
+        assert "painted" in tab.status.content and "warning" not in tab.status.content
+        assert np.asarray(model.value(model.chains[layer].selection))[leg].all()
+        assert not np.allclose(model.animation().frames, frames)
+
+        # Save as: the name offered is new; saving again, or onto the opened graph, keeps
+        # the file until "confirm overwrite" is ticked, for one save.
+        save = page.get_by_role("button", name="save graph")
+        save.click()
+        assert wait_for(lambda: "saved plain-edited.json" in tab.status.content), tab.status.content
+        edited = (tmp_path / "plain-edited.json").read_bytes()
+        app.save_name.value = "plain.json"
+        save.click()
+        assert wait_for(lambda: "rejected: plain.json already exists" in tab.status.content), \
+            tab.status.content
+        assert path.read_bytes() == opened
+        page.get_by_text("confirm overwrite").click()
+        assert wait_for(lambda: app.overwrite.value)
+        save.click()
+        assert wait_for(lambda: "saved plain.json" in tab.status.content), tab.status.content
+        assert load_graph(path) == model.saved_graph() and not app.overwrite.value
+        assert (tmp_path / "plain-edited.json").read_bytes() == edited

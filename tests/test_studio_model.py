@@ -17,16 +17,21 @@ import networkx as nx
 import numpy as np
 import pytest
 from studiotools import (
+    FRONT_LEFT_LEG,
     MONSTER,
     computed,
     grid,
     largest_part,
+    part_at,
     ray_onto,
 )
 
 from animsynth.apps.studio import (
+    History,
+    Step,
     StudioModel,
     compact,
+    describe_edit,
     face_groups,
     heat_labels,
     inside_folder,
@@ -39,6 +44,7 @@ from animsynth.apps.studio import (
     scribble_changes,
     scribble_nodes,
 )
+from animsynth.apps.studio.app import history_text
 from animsynth.graph import load_graph
 from animsynth.graph.model import OutputRef
 from animsynth.nodes.formats import read_animation
@@ -487,3 +493,166 @@ def test_removing_a_layer_keeps_the_pictures_whose_inputs_stay(studio):
     assert {"bird_indicator_picture", "warp_picture"} <= kept_pictures
 
 
+
+
+# -- undo, redo and the history ---------------------------------------------------------------
+
+def test_the_history_undoes_newest_first_and_a_new_edit_forgets_the_undone():
+    history = History(limit=3)
+    for name in "abcd":
+        history.record(Step(name, name, {}, {}))
+    assert [step.name for step in history.done] == ["b", "c", "d"]  # the oldest forgotten
+    assert history.undo().name == "d" and history.undo().name == "c"
+    assert history.names(5) == (["b"], ["c", "d"])
+    assert history.redo().name == "c"
+    history.record(Step("e", "e", {}, {}))
+    assert history.names(2) == (["e", "c"], [])
+    assert history.redo() is None
+    text = history_text(["paint 3 faces of x"], ["erase 2 faces of x"])
+    assert text.index("paint 3 faces") < text.index("undone") < text.index("erase 2 faces")
+
+
+def test_undo_and_redo_of_every_kind_of_edit_come_back_bit_for_bit_from_the_cache(studio):
+    """Each edit's graph and animation, undone one by one back to the start and redone
+    to the end: every state comes back exactly, and no node recomputes."""
+    def state() -> tuple[dict, np.ndarray]:
+        return studio.saved_graph().to_json(), studio.animation().frames
+
+    part = largest_part(studio, "legs_scribble")
+    camera = camera_at(np.array([0.0, 1.0, 6.0]), np.diag([1.0, -1.0, -1.0]), 40.0, 150, 100)
+    edits = [
+        lambda: studio.paint_faces("legs_scribble", part, erase=True),
+        lambda: studio.paint_rectangle("arms_scribble", camera, [67.5, 45.0], [82.5, 55.0]),
+        lambda: studio.add_marker("wings_scribble", 10, 20),
+        lambda: studio.set_layer("wings_scribble", start=3, speed=0.5),
+        lambda: studio.commit_pose("legs_scribble", int(part[0]), 20.0),
+        lambda: studio.add_layer("legs_source", faces=part.tolist()),
+        lambda: studio.remove_layer("arms_scribble"),
+    ]
+    states = [state()]
+    for edit in edits:
+        assert edit().result.ok
+        states.append(state())
+    names = studio.history.names(len(edits))[0]
+    assert names[0] == "remove layer arms" and names[-1].startswith("erase")
+
+    for expected in reversed(states[:-1]):
+        undone = studio.undo()
+        assert computed(undone) == set(), undone.name
+        graph, frames = state()
+        assert graph == expected[0], undone.name
+        np.testing.assert_array_equal(frames, expected[1])
+    assert studio.undo() is None
+    assert studio.layers == ["wings_scribble", "legs_scribble", "arms_scribble"]
+
+    for expected in states[1:]:
+        redone = studio.redo()
+        assert computed(redone) == set(), redone.name
+        assert state()[0] == expected[0]
+        np.testing.assert_array_equal(state()[1], expected[1])
+    assert studio.redo() is None
+    assert "layer" in studio.graph.nodes and "arms" not in studio.graph.nodes
+
+
+def test_an_undo_drops_a_pose_preview_and_a_new_edit_ends_the_redo(studio):
+    part = largest_part(studio, "legs_scribble")
+    before = studio.graph.to_json()
+    studio.paint_faces("legs_scribble", part, erase=True)
+    studio.preview_pose("legs_scribble", int(part[0]), 15.0)
+    studio.undo()
+    assert studio.graph.to_json() == before  # no studio_ node left behind
+    studio.set_layer("legs_scribble", start=2)
+    assert studio.redo() is None
+    assert studio.history.names(5) == (["set legs: start 2"], [])
+
+
+# -- what an edit tells -----------------------------------------------------------------------
+
+def test_a_stroke_that_selects_nothing_or_changes_no_selection_says_so(studio):
+    added = studio.add_layer("legs_source")
+    layer = studio.layers[-1]
+    body = largest_part(studio, layer)  # the body: far more faces than a dab covers
+    dab = studio.paint_faces(layer, body[:5])
+    assert dab.result.ok and any("selects none" in note for note in dab.notes), dab.notes
+    assert not np.asarray(studio.value(studio.chains[layer].selection)).any()
+    # On the legs layer, a few faces of the body leave its selection (the legs) as it was.
+    legs = studio.paint_faces("legs_scribble", body[:5])
+    assert len(legs.notes) == 1 and "did not change" in legs.notes[0], legs.notes
+    # A stroke over a whole leg selects it: nothing to warn about.
+    leg = part_at(studio, layer, FRONT_LEFT_LEG)
+    assert studio.paint_faces(layer, leg).notes == ()
+    same = studio.paint_faces(layer, leg)
+    assert same.result is None and "nothing ran" in describe_edit(same)
+    assert describe_edit(added).startswith(f"**add layer {added.node_id}")
+
+
+def test_the_run_report_says_when_nothing_recomputed(studio):
+    erased = studio.paint_faces("legs_scribble", largest_part(studio, "legs_scribble"), erase=True)
+    assert "nothing recomputed" not in describe_edit(erased)
+    report = describe_edit(studio.undo())
+    assert report.startswith("**undo erase") and "**0 recomputed" in report
+    assert "nothing recomputed: every value came from the cache" in report
+
+
+# -- files ------------------------------------------------------------------------------------
+
+def test_saving_never_replaces_a_file_unless_told(studio, tmp_path):
+    opened = tmp_path / "monster.json"
+    original = opened.read_bytes()
+    studio.paint_faces("legs_scribble", largest_part(studio, "legs_scribble"), erase=True)
+    with pytest.raises(ValueError, match="already exists"):
+        studio.save("monster.json")  # the graph the studio opened
+    assert opened.read_bytes() == original
+    first = studio.save("edited.json")
+    written = first.read_bytes()
+    studio.set_layer("legs_scribble", start=2)
+    with pytest.raises(ValueError, match="already exists"):
+        studio.save("edited.json")
+    assert first.read_bytes() == written
+    assert studio.save("edited.json", overwrite=True) == first
+    assert load_graph(first) == studio.saved_graph()
+
+
+# -- graphs without layers --------------------------------------------------------------------
+
+def test_every_graph_of_the_repository_opens_in_the_studio(data_dir):
+    load_plugins()
+    for path in sorted((MONSTER.parent).glob("*.json")):
+        graph = load_graph(path)
+        model = StudioModel(Session(graph, cache_dir=False))  # reads the structure; runs nothing
+        assert model.layers == scribble_nodes(graph), path.name
+        assert OutputRef.parse(model.mesh_ref).node in graph.nodes, path.name
+
+
+def test_a_plain_transfer_gets_a_first_layer_that_paints_and_undoes(data_dir):
+    load_plugins()
+    model = StudioModel(Session(load_graph(MONSTER.parent / "horse-camel.json"), cache_dir=False))
+    model.run()
+    assert model.layers == [] and model.mesh_ref == "target"
+    assert model.warped_sources() == model.source_candidates() == ["source"]
+    plain = model.animation().frames
+    # The horse laid again over the transfer, compounded: the camel moves twice as far
+    # where it is painted. The new chain's warp is the graph's own (refined) warp.
+    added = model.add_layer("source", mode="compound")
+    layer = model.layers[0]
+    assert model.graph.nodes["layer_warp"].params == model.graph.nodes["warp"].params
+    assert "layer_warp" not in computed(added) and "layer_correspondence" not in computed(added)
+    assert model.graph.nodes["transfer"].inputs["gradients"] == "layer"
+    unpainted = model.animation().frames
+    np.testing.assert_allclose(unpainted, plain, atol=1e-9)  # nothing painted yet
+
+    part = largest_part(model, layer)
+    painted_edit = model.paint_faces(layer, part)
+    np.testing.assert_array_equal(np.asarray(model.value(model.chains[layer].selection)),
+                                  np.isin(np.arange(len(model.target_mesh().faces)), part))
+    mesh = model.target_mesh()
+    moved = np.linalg.norm(model.animation().frames - plain, axis=2).max(axis=0)
+    inside = np.zeros(len(mesh.vertices), dtype=bool)
+    inside[mesh.faces[part]] = True
+    assert moved[inside].mean() > 10 * moved[~inside].mean()
+    assert computed(painted_edit) <= {layer, "layer_selection", "layer_weights", "layer", "transfer"}
+
+    assert computed(model.undo()) == set()
+    np.testing.assert_array_equal(model.animation().frames, unpainted)
+    model.undo()
+    assert model.layers == [] and model.saved_graph() == load_graph(MONSTER.parent / "horse-camel.json")

@@ -13,6 +13,7 @@ The package has these parts:
 
 - :mod:`.overlays`: face labels and their colours;
 - :mod:`.layers`: reading layers out of a graph and rewriting it;
+- :mod:`.history`: the edits that can be undone and redone;
 - :mod:`.model`: :class:`StudioModel`, the studio without a browser, which
   the tests and the bench call;
 - :mod:`.app`: :class:`StudioApp`, the viser wiring. viser is imported only
@@ -31,6 +32,7 @@ types are compared by name.
 """
 
 from animsynth.apps.studio.app import StudioApp, serve
+from animsynth.apps.studio.history import History, Step
 from animsynth.apps.studio.layers import (
     LayerChain,
     layer_chain,
@@ -38,14 +40,18 @@ from animsynth.apps.studio.layers import (
     result_ref,
     rewired,
     scribble_nodes,
+    target_mesh_ref,
+    warp_between,
 )
 from animsynth.apps.studio.model import (
     Edit,
     StudioModel,
+    describe_edit,
     describe_run,
     inside_folder,
     painted,
     scribble_changes,
+    selection_notes,
 )
 from animsynth.apps.studio.overlays import (
     OVERLAYS,
@@ -59,8 +65,9 @@ from animsynth.apps.studio.overlays import (
 )
 
 __all__ = [
-    "StudioApp", "serve", "LayerChain", "layer_chain", "private_nodes", "result_ref", "rewired",
-    "scribble_nodes", "Edit", "StudioModel", "describe_run", "inside_folder",
-    "painted", "scribble_changes", "OVERLAYS", "compact", "face_groups", "heat_labels",
+    "StudioApp", "serve", "History", "Step", "LayerChain", "layer_chain", "private_nodes",
+    "result_ref", "rewired", "scribble_nodes", "target_mesh_ref", "warp_between", "Edit",
+    "StudioModel", "describe_edit", "describe_run", "inside_folder", "painted",
+    "scribble_changes", "selection_notes", "OVERLAYS", "compact", "face_groups", "heat_labels",
     "label_colour", "layer_labels", "part_labels", "relative",
 ]

@@ -13,21 +13,35 @@ pointer does what the "tool" says, with viser's scene events:
   target around the part, turns it about the view axis and the frame on
   screen is re-solved; "commit pose" keeps it.
 
-Every callback is guarded: a rejected input is reported in the status line
-and the server keeps serving.
+Each browser tab is a :class:`Tab`: its own layer, tool, brush radius,
+overlay (and the target drawn with it), status line and stroke being
+dragged, in viser's client-scoped GUI and scene. What every tab shares is
+the graph: the result and sources, playback, the history with undo and
+redo, the busy line and the last edit's run report. Edits from several tabs
+run one after the other on the model's lock, each seeing the last one's
+graph, and every tab is redrawn after each.
+
+While an edit runs, the buttons are disabled and a click on one is
+refused (a double click adds one layer, not two); pointer edits (strokes,
+rectangles, marker pairs) wait their turn instead, so that no tab loses
+the dabs it painted. Every callback is guarded: a rejected input is
+reported in the tab's status line and the server keeps serving.
 """
 
 from __future__ import annotations
 
+import contextlib
 import threading
+import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from animsynth.apps.studio.layers import LAYER_TYPES
-from animsynth.apps.studio.model import StudioModel, describe_run
+from animsynth.apps.studio.model import Edit, StudioModel, describe_edit, describe_run
 from animsynth.apps.studio.overlays import (
     OVERLAYS,
     compact,
@@ -45,6 +59,12 @@ from animsynth.runtime.session import Session
 
 TOOLS = ("paint", "erase", "markers", "pose")
 NEW_CREATURE = "(new creature)"
+# What a tab's layer list holds while the graph has no layer (a plain transfer).
+NO_LAYER = "(no layer yet)"
+# How many edits the history list names.
+HISTORY_SHOWN = 8
+# Two clicks on one button this close are a double click, which means one click.
+DOUBLE_CLICK_SECONDS = 0.5
 RESULT_COLOUR = (230, 200, 150)
 MARKER_COLOUR = (230, 30, 30)
 # No shadows: they add little to meshes side by side and double what a software
@@ -84,17 +104,36 @@ def pointer_ray(camera: Camera, screen: Any) -> tuple[np.ndarray, np.ndarray]:
     return camera.eye.copy(), ray_directions(camera, pixels_of(camera, screen))
 
 
+def history_text(done: Sequence[str], undone: Sequence[str]) -> str:
+    """Markdown listing the last edits, newest first (the one undo takes back first),
+    and those undone that redo brings back, next first."""
+    lines = ["**history**, newest first"]
+    lines += [f"{index}. {name}" for index, name in enumerate(done, 1)] or ["- no edit yet"]
+    if undone:
+        lines += ["", "**undone**, redo brings back the first"]
+        lines += [f"{index}. {name}" for index, name in enumerate(undone, 1)]
+    return "\n".join(lines)
+
+
+def edit_message(message: str, notes: Sequence[str]) -> str:
+    """A status line: what an edit did, then what the painter should know (warnings)."""
+    return "\n".join([message, *(f"- warning: {note}" for note in notes)])
+
+
 class ColouredMesh:
     """A mesh drawn as one viser sub-mesh per face label, each with only its own vertices,
-    so that moving it (a new frame) sends each vertex about once."""
+    so that moving it (a new frame) sends each vertex about once.
 
-    def __init__(self, server: Any, name: str, faces: np.ndarray, labels: np.ndarray,
+    ``owner`` is whose scene it is drawn in: the server (every tab) or one client.
+    """
+
+    def __init__(self, owner: Any, name: str, faces: np.ndarray, labels: np.ndarray,
                  colours: Callable[[int], tuple[int, int, int]], vertices: np.ndarray,
                  position: np.ndarray) -> None:
         self.groups = []
         for label, ids in face_groups(labels).items():
             used, local = compact(faces[ids])
-            handle = server.scene.add_mesh_simple(
+            handle = owner.scene.add_mesh_simple(
                 f"{name}/{label + 1}", vertices[used], local, color=colours(label),
                 side="double", position=tuple(position), **PLAIN)
             self.groups.append((used, handle))
@@ -110,6 +149,99 @@ class ColouredMesh:
             handle.remove()
 
 
+class Tab:
+    """One browser tab's own controls and pointer state.
+
+    The controls are viser client-scoped GUI elements placed in the shared
+    panel's slots (``slots``: server-scoped folders by name), so that each
+    tab paints with its own layer, tool and brush and sees its own status.
+
+    Parameters
+    ----------
+    client : the viser client (one browser tab)
+    slots : the shared panel's folders that hold this tab's controls
+    layers : the layers to choose from (empty: the graph has none yet)
+    radius : (step, largest, initial) brush radius, in the target's units
+    """
+
+    def __init__(self, client: Any, slots: dict[str, Any], layers: Sequence[str],
+                 radius: tuple[float, float, float]) -> None:
+        gui = client.gui
+        self.client = client
+        self.stroke: list[tuple[np.ndarray, np.ndarray]] = []
+        # Where a pose drag began: the part's centre on screen and the angle then.
+        self.turn_start: tuple[np.ndarray, float] | None = None
+        # The source vertex of a marker pair being placed, with the layer it belongs to.
+        self.pending_source_vertex: tuple[str, int] | None = None
+        # (layer, source vertex per marker, point cloud) of the markers shown on a source.
+        self.source_markers: tuple[str, np.ndarray, Any] | None = None
+        self.pose_face: int | None = None
+        self.target: ColouredMesh | None = None
+        with slots["status"]:
+            self.status = gui.add_markdown("")
+        with slots["tools"]:
+            options = list(layers) or [NO_LAYER]
+            self.layer = gui.add_dropdown("layer", options, initial_value=options[0])
+            self.tool = gui.add_dropdown("tool", TOOLS, initial_value="paint")
+            step, largest, initial = radius
+            self.radius = gui.add_slider("brush radius", min=step, max=largest, step=step,
+                                         initial_value=initial)
+            self.overlay = gui.add_dropdown("overlay", OVERLAYS, initial_value=OVERLAYS[0])
+        with slots["layer settings"]:
+            self.mode = gui.add_dropdown("mode", LAYER_TYPES, initial_value=LAYER_TYPES[0])
+            self.start = gui.add_number("start frame", 0, min=0, step=1)
+            self.speed = gui.add_number("speed", 1.0, min=0.001, step=0.1)
+            self.apply_layer = gui.add_button("apply mode and timing")
+            self.remove_layer = gui.add_button("remove layer")
+        with slots["markers"]:
+            self.marker_list = gui.add_markdown("")
+            self.marker_index = gui.add_number("pair to remove", 0, min=0, step=1)
+            self.remove_marker = gui.add_button("remove pair")
+        with slots["pose"]:
+            self.angle = gui.add_slider("angle", min=-180.0, max=180.0, step=1.0,
+                                        initial_value=0.0)
+            self.commit_pose = gui.add_button("commit pose")
+            self.discard_pose = gui.add_button("discard pose")
+
+    @property
+    def client_id(self) -> int:
+        """The viser client's id."""
+        return int(self.client.client_id)
+
+    def say(self, text: str) -> None:
+        """Show ``text`` in the tab's status line."""
+        with contextlib.suppress(RuntimeError):  # see disable
+            self.status.content = text
+
+    def disable(self, disabled: bool) -> None:
+        """Disable the tab's buttons that edit (while an edit runs), or enable them."""
+        # A closing tab's controls are removed by viser before it tells the app, and a
+        # removed control refuses changes: a tab that closed has nothing to show.
+        with contextlib.suppress(RuntimeError):
+            for button in (self.apply_layer, self.remove_layer, self.remove_marker,
+                           self.commit_pose, self.discard_pose):
+                button.disabled = disabled
+
+    def chosen_layer(self) -> str | None:
+        """The layer the tab paints, None while the graph has none."""
+        layer = str(self.layer.value)
+        return None if layer == NO_LAYER else layer
+
+    def layer_name(self) -> str:
+        """The layer the tab paints.
+
+        Raises
+        ------
+        ValueError
+            the graph has no layer yet.
+        """
+        layer = self.chosen_layer()
+        if layer is None:
+            raise ValueError("this graph has no layer yet: add one under 'add a layer', then "
+                             "paint where it applies")
+        return layer
+
+
 class StudioApp:
     """The viser front end of a :class:`StudioModel`: scene, controls and playback.
 
@@ -118,7 +250,8 @@ class StudioApp:
     model : the studio's state
     host, port : where the server listens (viser moves to the next free port
         when ``port`` is taken; :attr:`port` is the one it got)
-    graph_name : the file name offered when saving
+    graph_name : the opened graph's file name; the name offered when saving
+        is another, so that a save never replaces it unasked
     """
 
     def __init__(self, model: StudioModel, host: str = "127.0.0.1", port: int = 8080,
@@ -128,18 +261,16 @@ class StudioApp:
         self.model = model
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.port = self.server.get_port()
-        self.target: ColouredMesh | None = None
         self.result_handle: Any = None
         self.sources: dict[str, ColouredMesh] = {}
         self.frame = 0
-        self.stroke: list[tuple[np.ndarray, np.ndarray]] = []
-        # Where a pose drag began: the part's centre on screen and the angle then.
-        self.turn_start: tuple[np.ndarray, float] | None = None
-        # The source vertex of a marker pair being placed, with the layer it belongs to.
-        self.pending_source_vertex: tuple[str, int] | None = None
-        # (layer, source vertex per marker, point cloud) of the markers shown on a source.
-        self.source_markers: tuple[str, np.ndarray, Any] | None = None
-        self.pose_face: int | None = None
+        self.tabs: dict[int, Tab] = {}
+        # What is running, for the busy line; guarded, as pool threads and the event
+        # loop start and finish edits.
+        self.running: list[str] = []
+        self.running_lock = threading.Lock()
+        # When each tab last clicked each button, by what it started (see _button).
+        self.clicked: dict[str, float] = {}
         self.stopped = threading.Event()
         mesh = model.target_mesh()
         self.diagonal = float(np.linalg.norm(np.ptp(mesh.vertices, axis=0))) or 1.0
@@ -147,66 +278,98 @@ class StudioApp:
                                        + 0.1 * self.diagonal, 0.0, 0.0])
         self._build_gui(graph_name)
         self._frame_camera(mesh.vertices)
-        self.server.scene.on_click()(self._guarded(self._on_click))
-        self.server.scene.on_rect_select(modifier="shift")(self._guarded(self._on_rectangle))
+        self.server.scene.on_click()(self._for_tab(self._on_click))
+        self.server.scene.on_rect_select(modifier="shift")(self._for_tab(self._on_rectangle))
         self.refresh()
+        self._show_busy()
+        self.server.on_client_connect(self._connect)
+        self.server.on_client_disconnect(self._disconnect)
         self.player = threading.Thread(target=self._play, name="studio-player", daemon=True)
         self.player.start()
 
     # -- controls ---------------------------------------------------------------------
     def _build_gui(self, graph_name: str) -> None:
+        """The shared panel, top to bottom; each tab's own controls go in its slots."""
         gui, model = self.server.gui, self.model
-        gui.add_markdown("**animsynth studio**: drag on the left mesh to paint the chosen "
-                         "layer (shift-drag: a rectangle)")
-        self.layer = gui.add_dropdown("layer", model.layers, initial_value=model.layers[0])
-        self.tool = gui.add_dropdown("tool", TOOLS, initial_value="paint")
-        step = round(0.005 * self.diagonal, 4)
-        self.radius = gui.add_slider("brush radius", min=step, max=round(0.3 * self.diagonal, 4),
-                                     step=step, initial_value=round(0.05 * self.diagonal, 4))
-        self.overlay = gui.add_dropdown("overlay", OVERLAYS, initial_value=OVERLAYS[0])
+        gui.add_markdown("**animsynth studio**: drag on the left mesh to paint (shift-drag: a "
+                         "rectangle); Ctrl+Z undoes, Ctrl+Shift+Z redoes")
+        self.busy = gui.add_markdown("")
+        self.busy_bar = gui.add_progress_bar(100.0, animated=True, visible=False)
+        self.slots = {"status": gui.add_folder(None)}
+        self.undo = gui.add_button("undo")
+        self.redo = gui.add_button("redo")
+        self.history = gui.add_markdown("")
+        self.slots["tools"] = gui.add_folder(None)
         self.source_heat = gui.add_checkbox("sources by indicator", True)
         frames = model.animation().frames
         self.frame_slider = gui.add_slider("frame", min=0, max=max(len(frames) - 1, 1), step=1,
                                            initial_value=0)
         self.playing = gui.add_checkbox("play", True)
-        with gui.add_folder("layer settings"):
-            self.mode = gui.add_dropdown("mode", LAYER_TYPES, initial_value=LAYER_TYPES[0])
-            self.start = gui.add_number("start frame", 0, min=0, step=1)
-            self.speed = gui.add_number("speed", 1.0, min=0.001, step=0.1)
-            apply_layer = gui.add_button("apply mode and timing")
-            remove_layer = gui.add_button("remove layer")
-        with gui.add_folder("add a layer"):
+        self.slots["layer settings"] = gui.add_folder("layer settings")
+        # Long or seldom used folders start closed, so that the status line and the tools
+        # at the top stay in view; "add a layer" is open where the graph has no layer yet.
+        with gui.add_folder("add a layer", expand_by_default=not model.layers):
+            # A graph without layers offers the source it already transfers, whose layer
+            # needs no new markers; a layered one a new creature.
+            offered = [*model.warped_sources(), NEW_CREATURE][0] if not model.layers \
+                else NEW_CREATURE
             self.new_source = gui.add_dropdown("source", [*model.source_candidates(), NEW_CREATURE],
-                                               initial_value=NEW_CREATURE)
+                                               initial_value=offered)
             self.new_kind = gui.add_text("creature kind", "bird")
             self.new_motion = gui.add_text("creature motion", "default")
             self.new_mode = gui.add_dropdown("new mode", LAYER_TYPES, initial_value=LAYER_TYPES[0])
-            add_layer = gui.add_button("add layer")
-        with gui.add_folder("markers"):
-            self.marker_list = gui.add_markdown("")
-            self.marker_index = gui.add_number("pair to remove", 0, min=0, step=1)
-            remove_marker = gui.add_button("remove pair")
-        with gui.add_folder("pose"):
-            self.angle = gui.add_slider("angle", min=-180.0, max=180.0, step=1.0, initial_value=0.0)
-            commit_pose = gui.add_button("commit pose")
-            discard_pose = gui.add_button("discard pose")
+            self.add_layer = gui.add_button("add layer")
+        self.slots["markers"] = gui.add_folder("markers", expand_by_default=False)
+        self.slots["pose"] = gui.add_folder("pose")
         with gui.add_folder("files"):
-            self.save_name = gui.add_text("save as", graph_name)
-            save = gui.add_button("save graph")
+            self.save_name = gui.add_text("save as", f"{Path(graph_name).stem}-edited.json")
+            # Ticked for one save: an existing file (the opened graph too) is kept otherwise.
+            self.overwrite = gui.add_checkbox("confirm overwrite", False)
+            self.save = gui.add_button("save graph")
             self.export_name = gui.add_text("export as", "out/studio.glb")
-            export = gui.add_button("export animation")
-        self.status = gui.add_markdown("")
-        self.run_report = gui.add_markdown("")
+            self.export = gui.add_button("export animation")
+        with gui.add_folder("last edit", expand_by_default=False):
+            self.run_report = gui.add_markdown("")
+        # The command palette's hotkeys (viser has no raw key events); they are ignored
+        # while a text field has the focus, so typing is not undone.
+        undo_key = gui.add_command("undo", hotkey="Z", modifier="cmd/ctrl")
+        redo_key = gui.add_command("redo", hotkey="Z", modifier="cmd/ctrl+shift")
 
-        for control in (self.layer, self.overlay, self.source_heat, self.tool):
-            control.on_update(self._guarded(lambda _: self.refresh()))
+        self.source_heat.on_update(self._guarded(lambda _: self.refresh()))
         self.frame_slider.on_update(self._guarded(lambda _: self.show_frame(int(self.frame_slider.value))))
-        self.angle.on_update(self._guarded(lambda _: self._preview_pose()))
-        for button, action in ((apply_layer, self._apply_layer), (remove_layer, self._remove_layer),
-                               (add_layer, self._add_layer), (remove_marker, self._remove_marker),
-                               (commit_pose, self._commit_pose), (discard_pose, self._discard_pose),
-                               (save, self._save), (export, self._export)):
-            button.on_click(self._guarded(lambda _, act=action: act()))
+        for button, action in ((self.undo, self._undo), (self.redo, self._redo),
+                               (self.add_layer, self._add_layer), (self.save, self._save),
+                               (self.export, self._export)):
+            button.on_click(self._button(action))
+        undo_key.on_trigger(self._button(self._undo, key=True))
+        redo_key.on_trigger(self._button(self._redo, key=True))
+        self.commands = [undo_key, redo_key]
+
+    def _connect(self, client: Any) -> None:
+        """A new tab: its own controls, wired to it, and its target drawn."""
+        with self.model.lock:
+            step = round(0.005 * self.diagonal, 4)
+            tab = Tab(client, self.slots, self.model.layers,
+                      (step, round(0.3 * self.diagonal, 4), round(0.05 * self.diagonal, 4)))
+            self.tabs[tab.client_id] = tab
+            for control in (tab.layer, tab.overlay, tab.tool):
+                control.on_update(lambda _, tab=tab: self._attempt(tab, self.refresh_tab))
+            tab.angle.on_update(lambda _, tab=tab: self._attempt(tab, self._preview_pose))
+            for button, action in ((tab.apply_layer, self._apply_layer),
+                                   (tab.remove_layer, self._remove_layer),
+                                   (tab.remove_marker, self._remove_marker),
+                                   (tab.commit_pose, self._commit_pose),
+                                   (tab.discard_pose, self._discard_pose)):
+                button.on_click(self._button(action))
+            self._attempt(tab, self.refresh_tab)
+            tab.say("no edit from this tab yet" if self.model.layers
+                    else "this graph has no layer yet: add one under 'add a layer', then paint "
+                         "where it applies")
+        self._show_busy()
+
+    def _disconnect(self, client: Any) -> None:
+        # The tab's stroke goes with it: a drag it had not finished is never applied.
+        self.tabs.pop(int(client.client_id), None)
 
     def _frame_camera(self, vertices: np.ndarray) -> None:
         # The creatures and most scanned meshes are y-up; look at the target and result pair
@@ -221,56 +384,155 @@ class StudioApp:
         camera.position = tuple(centre + np.array([0.0, 0.2, 1.0])
                                 * 0.65 * float(np.linalg.norm(high - low)))
 
+    # -- running callbacks ---------------------------------------------------------------
     def _guarded(self, callback: Callable[[Any], None]) -> Callable[[Any], None]:
-        """The callback, with any error shown in the status line instead of ending the server."""
+        """A shared control's callback, an error printed instead of ending the server."""
         def guarded(event: Any) -> None:
             try:
                 callback(event)
-            except (ValueError, TypeError, KeyError, GraphError) as error:
-                self.status.content = f"rejected: {error}"
-            except Exception:  # a bug: keep serving, but say so and keep the traceback
+            except Exception:  # keep serving; the traceback says what went wrong
                 traceback.print_exc()
-                self.status.content = "internal error (traceback on the server's console)"
         return guarded
 
-    def _report(self, result: Any, seconds: float) -> None:
-        if result is not None:
-            self.run_report.content = describe_run(result, seconds)
+    def _attempt(self, tab: Tab, action: Callable[..., None], *args: Any) -> None:
+        """Run a tab's action, any error shown in its status line instead of ending the
+        server."""
+        try:
+            action(tab, *args)
+        except (ValueError, TypeError, KeyError, GraphError) as error:
+            tab.say(f"rejected: {error}")
+        except Exception:  # a bug: keep serving, but say so and keep the traceback
+            traceback.print_exc()
+            tab.say("internal error (traceback on the server's console)")
+
+    def _for_tab(self, handler: Callable[..., None]) -> Callable[[Any], None]:
+        """A pointer event's callback: the handler, given the tab the event came from
+        (none when the tab has gone)."""
+        def for_tab(event: Any) -> None:
+            tab = self.tabs.get(event.client_id)
+            if tab is not None:
+                self._attempt(tab, handler, event)
+        return for_tab
+
+    def _button(self, action: Callable[[Tab], None],
+                key: bool = False) -> Callable[[Any], Awaitable[None]]:
+        """A button's (or, with ``key``, a hotkey's) callback: ``action`` runs in a thread
+        for the tab that clicked, unless an edit is running (the click is refused and
+        the tab told), or the tab clicked the same button a double click's time ago
+        (the second click of a double click is the first one's, even when its edit was
+        quick; a key pressed twice means twice).
+
+        It is async so that viser runs it on its event loop, clicks in the order they
+        came, each seeing what the one before started.
+        """
+        async def clicked(event: Any) -> None:
+            tab = self.tabs.get(event.client_id)
+            if tab is None:
+                return
+            what = f"{event.target.label} (tab {tab.client_id})"
+            now = time.monotonic()
+            double = not key and now - self.clicked.get(what, -np.inf) < DOUBLE_CLICK_SECONDS
+            self.clicked[what] = now
+            if not self._start(what, exclusive=True):
+                tab.say(f"busy with {', '.join(self.running)}: wait until it is done")
+            elif double:  # counted and done at once, so that no other edit starts between
+                self._finish(what)
+            else:
+                threading.Thread(target=self._run, args=(tab, what, action), daemon=True).start()
+        return clicked
+
+    def _start(self, what: str, exclusive: bool) -> bool:
+        """Count an edit as running (``exclusive``: only if none is); whether it was."""
+        with self.running_lock:
+            if exclusive and self.running:
+                return False
+            self.running.append(what)
+        self._show_busy()
+        return True
+
+    def _finish(self, what: str) -> None:
+        """Count an edit counted by :meth:`_start` as done."""
+        with self.running_lock:
+            self.running.remove(what)
+        self._show_busy()
+
+    def _run(self, tab: Tab, what: str, action: Callable[..., None], *args: Any) -> None:
+        """Run an action counted as running (see :meth:`_start`), then count it done."""
+        try:
+            self._attempt(tab, action, *args)
+        finally:
+            self._finish(what)
+
+    def _queued(self, tab: Tab, what: str, action: Callable[..., None], *args: Any) -> None:
+        """Run a pointer edit in this thread: it waits for the edit running, if any, on
+        the model's lock, rather than being refused (its dabs are the user's work)."""
+        self._start(what, exclusive=False)
+        self._run(tab, what, action, *args)
+
+    def _show_busy(self) -> None:
+        """The busy line and the buttons' state, from what is running."""
+        # Under the lock, so that two threads do not show their states out of order.
+        with self.running_lock:
+            busy = bool(self.running)
+            self.busy.content = f"**working**: {', '.join(self.running)}" if busy else "**idle**"
+            self.busy_bar.visible = busy
+            for button in (self.add_layer, self.save, self.export, *self.commands):
+                button.disabled = busy
+            self.undo.disabled = busy or not self.model.history.done
+            self.redo.disabled = busy or not self.model.history.undone
+            for tab in self.live_tabs():
+                tab.disable(busy)
+
+    def live_tabs(self) -> list[Tab]:
+        """The tabs whose browser is still connected (viser forgets a closing tab's client
+        first, then removes its controls, then tells the app)."""
+        clients = self.server.get_clients()
+        return [tab for tab in list(self.tabs.values()) if tab.client_id in clients]
 
     # -- drawing ----------------------------------------------------------------------
     def refresh(self) -> None:
-        """Redraw everything that depends on node values: target, sources, markers, result."""
+        """Redraw everything that depends on node values: sources, result, history, and
+        every tab's target and markers."""
         with self.model.lock:
-            layers = self.model.layers
-            if self.layer.options != tuple(layers):
-                self.layer.options = layers
-            layer = str(self.layer.value)
-            settings = self.model.layer_settings(layer) if self.model.chains[layer].layer_node \
-                else None
-            if settings:
-                self.mode.value, self.start.value, self.speed.value = (
-                    settings["mode"], settings["start"], settings["speed"])
-            self.show_target()
             self.show_sources()
-            self.show_markers()
-            self.show_frame(self.frame)
-            self._report(self.model.last, self.model.last_seconds)
+            self._show_frame(self.frame)
+            self.history.content = history_text(*self.model.history.names(HISTORY_SHOWN))
+            for tab in self.live_tabs():
+                self._attempt(tab, self.refresh_tab)
 
-    def show_target(self) -> None:
-        """Draw the target mesh coloured by the chosen overlay, or, while a pose is being
-        edited, with the part that turns in the layer's colour."""
+    def refresh_tab(self, tab: Tab) -> None:
+        """Redraw what one tab shows of its own: its layer list and settings, its target
+        and its layer's markers."""
+        with self.model.lock:
+            layers = self.model.layers or [NO_LAYER]
+            if tab.layer.options != tuple(layers):
+                tab.layer.options = layers
+            if tab.layer.value not in layers:
+                tab.layer.value = layers[0]
+            layer = tab.chosen_layer()
+            if layer is not None and self.model.chains[layer].layer_node:
+                settings = self.model.layer_settings(layer)
+                tab.mode.value, tab.start.value, tab.speed.value = (
+                    settings["mode"], settings["start"], settings["speed"])
+            self.show_target(tab)
+            self.show_markers(tab)
+
+    def show_target(self, tab: Tab) -> None:
+        """Draw a tab's target mesh coloured by its overlay, or, while it edits a pose,
+        with the part that turns in the layer's colour."""
         mesh = self.model.target_mesh()
-        overlay, layer = str(self.overlay.value), str(self.layer.value)
-        labels = self.model.labels(overlay, layer)
-        if self.tool.value == "pose" and self.pose_face is not None:
+        overlay, layer = str(tab.overlay.value), tab.chosen_layer()
+        labels = np.full(len(mesh.faces), -1) if layer is None \
+            else self.model.labels(overlay, layer)
+        if tab.tool.value == "pose" and tab.pose_face is not None and layer is not None:
             overlay, labels = "selection", np.full(len(mesh.faces), -1)
             labels[self.model.pose_faces] = self.model.layers.index(layer)
-        if self.target is not None:
-            self.target.remove()
-        self.target = ColouredMesh(self.server, "/target", mesh.faces, labels,
-                                   lambda label: label_colour(overlay, label), mesh.vertices,
-                                   np.zeros(3))
-        for _, handle in self.target.groups:
+        if tab.target is not None:
+            tab.target.remove()
+        tab.target = ColouredMesh(tab.client, "/target", mesh.faces, labels,
+                                  lambda label: label_colour(overlay, label), mesh.vertices,
+                                  np.zeros(3))
+        for _, handle in tab.target.groups:
             handle.on_drag("left")(self._on_drag)
 
     def source_drop(self) -> float:
@@ -313,29 +575,29 @@ class StudioApp:
                 lambda label, overlay=overlay: label_colour(overlay, label),
                 animation.reference.vertices, offset)
 
-    def show_markers(self) -> None:
-        """Show the chosen layer's marker pairs on its source (at rest) and on the target."""
-        layer = str(self.layer.value)
-        chain = self.model.chains[layer]
-        if chain.markers is None or chain.source_mesh is None:
-            self.marker_list.content = "this layer has no markers node"
-            self.source_markers = None
+    def show_markers(self, tab: Tab) -> None:
+        """Show a tab's layer's marker pairs on its source (at rest) and on the target."""
+        layer = tab.chosen_layer()
+        chain = None if layer is None else self.model.chains[layer]
+        if chain is None or chain.markers is None or chain.source_mesh is None:
+            tab.marker_list.content = "this layer has no markers node"
+            tab.source_markers = None
             for cloud in ("/markers/target", "/markers/source"):  # the last layer's
-                self.server.scene.remove_by_name(cloud)
+                tab.client.scene.remove_by_name(cloud)
             return
         pairs = self.model.markers(layer)
         source_mesh = self.model.value(chain.source_mesh)
         size = 0.015 * self.diagonal
-        self.server.scene.add_point_cloud(
+        tab.client.scene.add_point_cloud(
             "/markers/target", self.model.target_mesh().vertices[pairs[:, 1]], MARKER_COLOUR,
             point_size=size, point_shape="circle")
         # Kept, so that the source's markers move with its frames (see show_frame).
-        self.source_markers = (layer, pairs[:, 0], self.server.scene.add_point_cloud(
+        tab.source_markers = (layer, pairs[:, 0], tab.client.scene.add_point_cloud(
             "/markers/source", source_mesh.vertices[pairs[:, 0]], MARKER_COLOUR,
             point_size=size, point_shape="circle", precision="float32",
             position=tuple(self.source_offsets().get(layer, np.zeros(3)))))
         listed = ", ".join(f"{i}: {s}->{t}" for i, (s, t) in enumerate(pairs.tolist()))
-        self.marker_list.content = f"{len(pairs)} pairs (source->target vertex): {listed}"
+        tab.marker_list.content = f"{len(pairs)} pairs (source->target vertex): {listed}"
 
     def show_frame(self, frame: int) -> None:
         """Show one frame of the result, and the frame each source plays then."""
@@ -353,98 +615,122 @@ class StudioApp:
         else:
             # Only the positions change from frame to frame: send those alone.
             self.result_handle.vertices = vertices
-        at_rest = self.tool.value == "markers"  # markers are placed on the rest pose
+        # Markers are placed on the rest pose: a tab in the markers tool sees its sources
+        # still, but the sources are shared, so they rest while any tab places markers.
+        tabs = self.live_tabs()
+        at_rest = any(tab.tool.value == "markers" for tab in tabs)
+        shown = {}
         for layer, source in self.sources.items():
             animation = self.model.source_animation(layer)
-            shown = animation.reference.vertices if at_rest \
+            shown[layer] = animation.reference.vertices if at_rest \
                 else animation.frames[self.model.source_frame(layer, self.frame)]
-            source.move(shown)
-            if self.source_markers is not None and self.source_markers[0] == layer:
-                self.source_markers[2].points = shown[self.source_markers[1]].astype(np.float32)
+            source.move(shown[layer])
+        for tab in tabs:
+            if tab.source_markers is not None and tab.source_markers[0] in shown:
+                layer, vertices, cloud = tab.source_markers
+                cloud.points = shown[layer][vertices].astype(np.float32)
 
     # -- pointer ----------------------------------------------------------------------
-    def _on_click(self, event: Any) -> None:
-        tool = str(self.tool.value)
+    def _on_click(self, tab: Tab, event: Any) -> None:
+        tool = str(tab.tool.value)
         if tool in ("paint", "erase"):
-            self._finish_stroke([(np.asarray(event.ray_origin), np.asarray(event.ray_direction))])
+            rays = [(np.asarray(event.ray_origin), np.asarray(event.ray_direction))]
+            self._queued(tab, f"{tool} dab (tab {tab.client_id})", self._finish_stroke, rays)
         elif tool == "markers":
-            self._place_marker(np.asarray(event.ray_origin), np.asarray(event.ray_direction))
+            self._place_marker(tab, np.asarray(event.ray_origin), np.asarray(event.ray_direction))
         else:
             mesh = self.model.target_mesh()
             hit = pick_face(mesh.vertices, mesh.faces, event.ray_origin, event.ray_direction)
             if hit is None:
-                self.status.content = "the click missed the target"
+                tab.say("the click missed the target")
                 return
-            self.pose_face = hit.face
-            self._preview_pose()
-            self.show_target()  # the part that turns
+            tab.pose_face = hit.face
+            self._preview_pose(tab)
+            self.show_target(tab)  # the part that turns
 
     async def _on_drag(self, event: Any) -> None:
         # Async, so that viser delivers the phases in order; what takes time (the paint,
         # the pose preview) runs in a thread, so that the event loop keeps serving.
-        self._guarded(self._drag_phase)(event)
+        tab = self.tabs.get(event.client_id)
+        if tab is not None:
+            self._attempt(tab, self._drag_phase, event)
 
-    def _in_background(self, callback: Callable[[Any], None], argument: Any) -> None:
-        threading.Thread(target=self._guarded(callback), args=(argument,), daemon=True).start()
-
-    def _drag_phase(self, event: Any) -> None:
-        if self.tool.value == "pose":
-            self._turn(event)
+    def _drag_phase(self, tab: Tab, event: Any) -> None:
+        if tab.tool.value == "pose":
+            self._turn(tab, event)
             return
-        if self.tool.value not in ("paint", "erase"):
+        if tab.tool.value not in ("paint", "erase"):
             return
         if event.phase == "start":
-            self.stroke = []
-        self.stroke.append(pointer_ray(view_of(event.client.camera), event.end_screen_pos))
+            tab.stroke = []
+        tab.stroke.append(pointer_ray(view_of(event.client.camera), event.end_screen_pos))
         if event.phase == "end":
-            rays, self.stroke = self.stroke, []
-            self._in_background(self._finish_stroke, rays)
+            rays, tab.stroke = tab.stroke, []
+            # viser ends the drags of a tab that closes, after it is gone from the clients:
+            # that stroke was never finished, and is not applied.
+            if event.client_id not in self.server.get_clients():
+                return
+            what = f"{tab.tool.value} stroke (tab {tab.client_id})"
+            threading.Thread(target=self._queued, args=(tab, what, self._finish_stroke, rays),
+                             daemon=True).start()
 
-    def _turn(self, event: Any) -> None:
+    def _turn(self, tab: Tab, event: Any) -> None:
         """In the pose tool, a drag on the target turns the part by the angle the pointer
         sweeps about the part's centre on screen (through the angle slider, which previews)."""
-        if self.pose_face is None or not len(self.model.pose_faces):
+        if tab.pose_face is None or not len(self.model.pose_faces):
             return
         camera = view_of(event.client.camera)
         if event.phase == "start":
             mesh = self.model.target_mesh()
             centre = face_centroids(mesh.vertices, mesh.faces[self.model.pose_faces]).mean(axis=0)
-            self.turn_start = (project(camera, centre[None])[0][0], float(self.angle.value))
-        elif self.turn_start is not None:
-            centre, angle = self.turn_start
+            tab.turn_start = (project(camera, centre[None])[0][0], float(tab.angle.value))
+        elif tab.turn_start is not None:
+            centre, angle = tab.turn_start
             swept = screen_turn(centre, pixels_of(camera, event.start_screen_pos),
                                 pixels_of(camera, event.end_screen_pos))
             # Setting the slider previews the pose at once (viser calls its callback).
-            self._in_background(lambda turned: setattr(self.angle, "value", turned),
-                                float(np.clip(angle + swept, -180.0, 180.0)))
+            turned = float(np.clip(angle + swept, -180.0, 180.0))
+            threading.Thread(target=setattr, args=(tab.angle, "value", turned),
+                             daemon=True).start()
 
-    def _finish_stroke(self, rays: list[tuple[np.ndarray, np.ndarray]]) -> None:
-        erase = self.tool.value == "erase"
-        edit = self.model.paint_stroke(str(self.layer.value), rays, float(self.radius.value),
+    def _finish_stroke(self, tab: Tab, rays: list[tuple[np.ndarray, np.ndarray]]) -> None:
+        erase = tab.tool.value == "erase"
+        edit = self.model.paint_stroke(tab.layer_name(), rays, float(tab.radius.value),
                                        erase=erase)
-        self._painted(edit, erase, "the stroke missed the target", "")
+        self._painted(tab, edit, erase, "the stroke missed the target", "")
 
-    def _on_rectangle(self, event: Any) -> None:
-        if self.tool.value not in ("paint", "erase"):
-            self.status.content = "a rectangle paints or erases; choose that tool"
+    def _on_rectangle(self, tab: Tab, event: Any) -> None:
+        if tab.tool.value not in ("paint", "erase"):
+            tab.say("a rectangle paints or erases; choose that tool")
             return
-        erase = self.tool.value == "erase"
+        self._queued(tab, f"{tab.tool.value} rectangle (tab {tab.client_id})",
+                     self._paint_rectangle, event)
+
+    def _paint_rectangle(self, tab: Tab, event: Any) -> None:
+        erase = tab.tool.value == "erase"
         camera = view_of(event.client.camera)
-        edit = self.model.paint_rectangle(str(self.layer.value), camera,
+        edit = self.model.paint_rectangle(tab.layer_name(), camera,
                                           pixels_of(camera, event.screen_min),
                                           pixels_of(camera, event.screen_max), erase=erase)
-        self._painted(edit, erase, "the rectangle took no faces", " (rectangle)")
+        self._painted(tab, edit, erase, "the rectangle took no faces", " (rectangle)")
 
-    def _painted(self, edit: Any, erase: bool, missed: str, how: str) -> None:
+    def _painted(self, tab: Tab, edit: Edit | None, erase: bool, missed: str, how: str) -> None:
         if edit is None:
-            self.status.content = missed
+            self.run_report.content = f"**{'erase' if erase else 'paint'}**: {missed}, so nothing ran"
+            tab.say(missed)
             return
-        self._after_edit(edit, f"{'erased' if erase else 'painted'} {len(edit.faces)} faces of "
-                               f"`{edit.node_id}`{how}")
+        if edit.result is None:
+            self.run_report.content = describe_edit(edit)
+            tab.say(f"nothing changed: those faces of `{edit.node_id}` already were "
+                    f"{'erased' if erase else 'painted'}")
+            return
+        self._after_edit(tab, edit, edit_message(
+            f"{'erased' if erase else 'painted'} {len(edit.faces)} faces of `{edit.node_id}`{how}",
+            edit.notes))
 
-    def _place_marker(self, origin: np.ndarray, direction: np.ndarray) -> None:
+    def _place_marker(self, tab: Tab, origin: np.ndarray, direction: np.ndarray) -> None:
         """A click on the source's rest pose holds a vertex; one on the target adds the pair."""
-        layer = str(self.layer.value)
+        layer = tab.layer_name()
         chain = self.model.chain(layer, "markers", "source_mesh")
         source_mesh = self.model.value(chain.source_mesh)
         target_mesh = self.model.target_mesh()
@@ -453,87 +739,106 @@ class StudioApp:
         on_target = pick_face(target_mesh.vertices, target_mesh.faces, origin, direction)
         if on_source and (on_target is None or on_source.distance < on_target.distance):
             vertex = nearest_corner(source_mesh.vertices + offset, source_mesh.faces, on_source)
-            self.pending_source_vertex = (layer, vertex)
-            self.status.content = f"source vertex {vertex}: now click the target vertex it matches"
-        elif on_target and self.pending_source_vertex and self.pending_source_vertex[0] == layer:
+            tab.pending_source_vertex = (layer, vertex)
+            tab.say(f"source vertex {vertex}: now click the target vertex it matches")
+        elif on_target and tab.pending_source_vertex and tab.pending_source_vertex[0] == layer:
             target_vertex = nearest_corner(target_mesh.vertices, target_mesh.faces, on_target)
-            edit = self.model.add_marker(layer, self.pending_source_vertex[1], target_vertex)
-            self.pending_source_vertex = None
-            self.refresh()
-            self.status.content = f"marker pair added to `{edit.node_id}`"
+            self._queued(tab, f"marker pair (tab {tab.client_id})", self._add_marker,
+                         tab.pending_source_vertex[1], target_vertex)
         else:
-            self.status.content = "click a vertex of the layer's source first (bottom row)"
+            tab.say("click a vertex of the layer's source first (bottom row)")
+
+    def _add_marker(self, tab: Tab, source_vertex: int, target_vertex: int) -> None:
+        edit = self.model.add_marker(tab.layer_name(), source_vertex, target_vertex)
+        tab.pending_source_vertex = None
+        self._after_edit(tab, edit, f"marker pair added to `{edit.node_id}`")
 
     # -- buttons ------------------------------------------------------------------------
-    def _after_edit(self, edit: Any, message: str) -> None:
+    def _after_edit(self, tab: Tab, edit: Edit, message: str) -> None:
         self.refresh()
         # The status is set last, so that a reader who sees it sees the redrawn scene too.
-        self._report(edit.result, edit.seconds)
-        self.status.content = message
+        self.run_report.content = describe_edit(edit)
+        tab.say(message)
 
-    def _apply_layer(self) -> None:
-        edit = self.model.set_layer(str(self.layer.value), mode=str(self.mode.value),
-                                    start=int(self.start.value), speed=float(self.speed.value))
-        self._after_edit(edit, f"`{edit.node_id}`: {edit.changes or 'unchanged'}")
+    def _undo(self, tab: Tab) -> None:
+        self._after_restore(tab, self.model.undo(), "undo")
 
-    def _remove_layer(self) -> None:
-        edit = self.model.remove_layer(str(self.layer.value))
-        self.layer.value = self.model.layers[0]
-        self._after_edit(edit, f"removed layer `{edit.node_id}` ({len(edit.changes['removed'])} "
-                               "nodes)")
+    def _redo(self, tab: Tab) -> None:
+        self._after_restore(tab, self.model.redo(), "redo")
 
-    def _add_layer(self) -> None:
+    def _after_restore(self, tab: Tab, edit: Edit | None, verb: str) -> None:
+        if edit is None:
+            self.run_report.content = f"**{verb}**: nothing to {verb}, so nothing ran"
+            tab.say(f"nothing to {verb}")
+            return
+        for each in self.live_tabs():
+            each.pose_face = None  # the graph they picked a part on is gone
+        self._after_edit(tab, edit, f"{verb}: {edit.changes['restored']}")
+
+    def _apply_layer(self, tab: Tab) -> None:
+        edit = self.model.set_layer(tab.layer_name(), mode=str(tab.mode.value),
+                                    start=int(tab.start.value), speed=float(tab.speed.value))
+        self._after_edit(tab, edit, f"`{edit.node_id}`: {edit.changes or 'unchanged'}")
+
+    def _remove_layer(self, tab: Tab) -> None:
+        edit = self.model.remove_layer(tab.layer_name())
+        self._after_edit(tab, edit, f"removed layer `{edit.node_id}` "
+                                    f"({len(edit.changes['removed'])} nodes)")
+
+    def _add_layer(self, tab: Tab) -> None:
         choice = str(self.new_source.value)
         source: str | dict[str, Any] = choice if choice != NEW_CREATURE else {
             "kind": str(self.new_kind.value), "motion": str(self.new_motion.value)}
         edit = self.model.add_layer(source, mode=str(self.new_mode.value))
         self.new_source.options = [*self.model.source_candidates(), NEW_CREATURE]
-        self.layer.options = self.model.layers
-        self.layer.value = self.model.layers[-1]
-        self._after_edit(edit, f"added layer `{edit.node_id}`: paint where it applies")
+        tab.layer.options = self.model.layers
+        tab.layer.value = self.model.layers[-1]
+        self._after_edit(tab, edit, f"added layer `{edit.node_id}`: paint where it applies")
 
-    def _remove_marker(self) -> None:
-        edit = self.model.remove_marker(str(self.layer.value), self.marker_index.value)
-        self._after_edit(edit, f"marker pair removed from `{edit.node_id}`")
+    def _remove_marker(self, tab: Tab) -> None:
+        edit = self.model.remove_marker(tab.layer_name(), tab.marker_index.value)
+        self._after_edit(tab, edit, f"marker pair removed from `{edit.node_id}`")
 
-    def _pose_arguments(self) -> tuple[Any, ...]:
-        if self.pose_face is None:
+    def _pose_arguments(self, tab: Tab) -> tuple[Any, ...]:
+        if tab.pose_face is None:
             raise ValueError("choose the pose tool and click a stiff part of the target first")
-        clients = list(self.server.get_clients().values())
+        camera = view_of(tab.client.camera)
         # View-to-world, columns right, up and towards the viewer: the pose node's view.
-        camera = view_of(clients[0].camera) if clients else None
-        view = camera_basis(camera.eye, camera.center, camera.up).T if camera else None
-        return str(self.layer.value), self.pose_face, float(self.angle.value), view, self.frame
+        view = camera_basis(camera.eye, camera.center, camera.up).T
+        return tab.layer_name(), tab.pose_face, float(tab.angle.value), view, self.frame
 
-    def _preview_pose(self) -> None:
-        if self.tool.value != "pose" or self.pose_face is None:
+    def _preview_pose(self, tab: Tab) -> None:
+        if tab.tool.value != "pose" or tab.pose_face is None:
             return
         self.playing.value = False
-        vertices = self.model.preview_pose(*self._pose_arguments())
+        vertices = self.model.preview_pose(*self._pose_arguments(tab))
         self.result_handle.vertices = vertices.astype(np.float32)
-        self._report(*self.model.last_preview)
-        self.status.content = (f"pose: {len(self.model.pose_faces)} faces turned "
-                               f"{self.angle.value:.0f} degrees (not committed)")
+        self.run_report.content = "**pose preview**\n\n" + describe_run(*self.model.last_preview)
+        tab.say(f"pose: {len(self.model.pose_faces)} faces turned {tab.angle.value:.0f} degrees "
+                "(not committed)")
 
-    def _commit_pose(self) -> None:
-        edit = self.model.commit_pose(*self._pose_arguments())
-        self.pose_face = None
-        self._after_edit(edit, f"pose committed as `{edit.node_id}`")
+    def _commit_pose(self, tab: Tab) -> None:
+        edit = self.model.commit_pose(*self._pose_arguments(tab))
+        tab.pose_face = None
+        self._after_edit(tab, edit, f"pose committed as `{edit.node_id}`")
 
-    def _discard_pose(self) -> None:
+    def _discard_pose(self, tab: Tab) -> None:
         self.model.discard_pose()
-        self.pose_face = None
+        tab.pose_face = None
         self.refresh()
-        self.status.content = "pose preview discarded"
+        tab.say("pose preview discarded")
 
-    def _save(self) -> None:
-        path = self.model.save(str(self.save_name.value))
-        self.status.content = f"saved {path.name}"
+    def _save(self, tab: Tab) -> None:
+        try:
+            path = self.model.save(str(self.save_name.value), overwrite=bool(self.overwrite.value))
+        finally:
+            self.overwrite.value = False  # a confirmation is good for one save
+        tab.say(f"saved {path.name}")
 
-    def _export(self) -> None:
+    def _export(self, tab: Tab) -> None:
         edit = self.model.export(str(self.export_name.value))
-        self._report(edit.result, edit.seconds)
-        self.status.content = f"exported {edit.node_id}"
+        self.run_report.content = describe_edit(edit)
+        tab.say(f"exported {edit.node_id}")
 
     # -- playback -----------------------------------------------------------------------
     def _play(self) -> None:

@@ -40,6 +40,16 @@ def input_ref(graph: Graph, node_id: str | None, port: str) -> str | None:
     return source if isinstance(source, str) else None
 
 
+def spelled(graph: Graph, ref: str) -> str:
+    """A reference with its port named: ``"target"`` is ``"target.mesh"`` when ``mesh``
+    is the node's default output (an unknown node's reference stays as it is)."""
+    parsed = OutputRef.parse(ref)
+    spec = graph.nodes.get(parsed.node)
+    if parsed.port is not None or spec is None:
+        return ref
+    return f"{parsed.node}.{registry.get(spec.type).default_output()}"
+
+
 def output_refs_of_type(graph: Graph, node_id: str, type_name: str) -> list[str]:
     """``"node.port"`` for every output of that node with the named port type."""
     node_type = registry.get(graph.nodes[node_id].type)
@@ -73,6 +83,17 @@ def scribble_nodes(graph: Graph) -> list[str]:
     return layers
 
 
+def warp_between(graph: Graph, source_mesh: str, target_mesh: str) -> NodeSpec | None:
+    """The first node that fits ``source_mesh`` onto ``target_mesh`` by markers (a warp:
+    it reads them on its ``source``, ``target`` and ``markers`` inputs), or None."""
+    wanted = [spelled(graph, source_mesh), spelled(graph, target_mesh)]
+    for spec in graph.nodes.values():
+        refs = [input_ref(graph, spec.id, port) for port in ("source", "target", "markers")]
+        if None not in refs and [spelled(graph, str(ref)) for ref in refs[:2]] == wanted:
+            return spec
+    return None
+
+
 def is_one_frame_transfer(spec: NodeSpec) -> bool:
     """Whether a node is a transfer that solves chosen frames only (a pose preview)."""
     return spec.type == TRANSFER_TYPE and spec.params.get("frames") is not None
@@ -97,6 +118,23 @@ def result_ref(graph: Graph) -> str:
         if animates(node_id) and not any(animates(d) for d in nx.descendants(dag, node_id)):
             return output_refs_of_type(graph, node_id, "Animation")[0]
     raise GraphError([Problem("(graph)", "it makes no animation for the studio to play")])
+
+
+def target_mesh_ref(graph: Graph, result: str) -> str:
+    """The mesh the result animates: the one its transfer's system is built on.
+
+    Raises
+    ------
+    GraphError
+        the result is not a transfer on a system with a mesh.
+    """
+    system = node_of(input_ref(graph, node_of(result), "system"))
+    mesh = input_ref(graph, system, "mesh")
+    if mesh is None:
+        raise GraphError([Problem(f"nodes.{node_of(result)}", "the studio edits graphs whose "
+                                  "animation is a transfer onto a target mesh (a transfer "
+                                  "node whose system input is a transfer_system of the mesh)")])
+    return mesh
 
 
 @dataclass(frozen=True)

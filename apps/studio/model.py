@@ -6,7 +6,14 @@ removed one or a committed pose), re-runs what the studio shows, and
 returns an :class:`Edit` with the run. The session's caches make the run
 recompute only what is downstream of the change. An edit whose run fails
 is undone, and the failure raised as a ValueError; the graph never stays
-broken.
+broken. Every edit that ran joins the :class:`~.history.History`:
+:meth:`StudioModel.undo` and :meth:`StudioModel.redo` put the graph's
+nodes back as they were, so the session's caches answer them.
+
+A graph without layers (a plain transfer such as graphs/horse-camel.json)
+opens too: the target is the mesh the result's transfer solves on, and
+:meth:`StudioModel.add_layer` lays the first layer over the transfer's
+gradients.
 
 Pose edits are previewed through *transient* nodes (ids starting with
 ``studio_``): a scribble of the picked stiff part, its selection and
@@ -23,12 +30,13 @@ import functools
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from animsynth.apps.studio.history import History, Step, copied
 from animsynth.apps.studio.layers import (
     LAYER_SUFFIXES,
     LAYER_TYPES,
@@ -44,7 +52,9 @@ from animsynth.apps.studio.layers import (
     result_ref,
     rewired,
     scribble_nodes,
+    target_mesh_ref,
     unused_name,
+    warp_between,
 )
 from animsynth.apps.studio.overlays import (
     OVERLAYS,
@@ -54,7 +64,7 @@ from animsynth.apps.studio.overlays import (
     relative,
 )
 from animsynth.graph import registry
-from animsynth.graph.errors import GraphError, Problem
+from animsynth.graph.errors import GraphError
 from animsynth.graph.fileformat import save_graph
 from animsynth.graph.model import Graph, NodeSpec
 from animsynth.graph.node import CachePolicy
@@ -83,6 +93,12 @@ POSE_ROLES = ("part", "selection", "weights", "rotations", "frame")
 EXPORT_SUFFIXES = (".glb", ".npz", ".pc2")
 # How far from a rotation a view matrix may be (the pose node's own tolerance).
 ROTATION_TOLERANCE = 1e-6
+
+
+def kept_nodes(nodes: dict[str, NodeSpec]) -> dict[str, NodeSpec]:
+    """The nodes without the pose preview's (ids starting with ``studio_``): what is
+    saved, and what the history keeps."""
+    return {k: s for k, s in nodes.items() if not k.startswith(TRANSIENT_PREFIX)}
 
 
 def painted(mask: np.ndarray, brushed: np.ndarray, erase: bool) -> np.ndarray:
@@ -157,6 +173,8 @@ def describe_run(result: RunResult, seconds: float) -> str:
     cached = sum(state.status == Status.CACHED for state in result.states.values())
     lines = [f"**{len(timings)} recomputed, {cached} cached, {seconds:.2f} s**", ""]
     lines += [f"- `{t.node_id}` {t.seconds * 1000:.0f} ms" for t in timings]
+    if not timings:
+        lines.append("- nothing recomputed: every value came from the cache")
     lines += [f"- failed: {failure}" for failure in result.failures]
     lines += [f"- warning: `{node_id}`: {warning}" for node_id, state in result.states.items()
               for warning in state.warnings]
@@ -165,18 +183,50 @@ def describe_run(result: RunResult, seconds: float) -> str:
 
 @dataclass(frozen=True)
 class Edit:
-    """What one edit did: the node it is about, what it set, the run after it.
+    """What one edit did: its name, the node it is about, what it set, the run after it.
 
+    ``name`` is how the history lists it (``paint 120 faces of legs_scribble``);
     ``result`` is None when nothing changed (and nothing ran); ``seconds`` is
     the whole edit's, from changing the graph to the run's values; ``faces``
-    are the faces a brush stroke or a pose covered, empty for other edits.
+    are the faces a brush stroke or a pose covered, empty for other edits;
+    ``notes`` what a painter should know about the stroke's selection (the
+    engine's warnings about it, or that it did not change).
     """
 
+    name: str
     node_id: str
     changes: dict[str, Any]
     result: RunResult | None
     seconds: float
     faces: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    notes: tuple[str, ...] = ()
+
+
+def describe_edit(edit: Edit) -> str:
+    """Markdown about one edit: its name, then what its run did (:func:`describe_run`),
+    or that it changed nothing and nothing ran."""
+    if edit.result is None:
+        return f"**{edit.name}**: nothing changed, so nothing ran"
+    return f"**{edit.name}**\n\n{describe_run(edit.result, edit.seconds)}"
+
+
+def selection_notes(before: np.ndarray | None, after: np.ndarray | None,
+                    warnings: Sequence[str]) -> tuple[str, ...]:
+    """What a painter should know about a stroke's layer selection: the select node's
+    warnings (it selects nothing, and why), else whether the selection stayed as it was.
+
+    Parameters
+    ----------
+    before, after : (m,) bool arrays, the layer's selection before and after the
+        stroke; None when the layer has no selection
+    warnings : the select node's warnings in the run after the stroke
+    """
+    if warnings:
+        return tuple(warnings)
+    if before is not None and after is not None and np.array_equal(before, after):
+        return ("the selection did not change: a stiff part is selected when more than half "
+                "of it is scribbled, and no part crossed that line",)
+    return ()
 
 
 def whole_number(value: Any, name: str, low: int, high: int) -> int:
@@ -255,7 +305,8 @@ class StudioModel:
     """The studio's state without a browser: a session, its layers and the last run.
 
     Every method holds one lock, because viser calls back from a thread pool
-    and the session is not meant for concurrent runs.
+    and the session is not meant for concurrent runs: edits from several
+    browser tabs run one after the other, each on the graph the one before left.
 
     Parameters
     ----------
@@ -265,7 +316,7 @@ class StudioModel:
     Raises
     ------
     GraphError
-        the graph has no scribble node or makes no animation.
+        the graph makes no animation, or not by a transfer on a target mesh.
     """
 
     def __init__(self, session: Session) -> None:
@@ -277,20 +328,17 @@ class StudioModel:
         # The last pose preview's run and seconds, and the part it turned.
         self.last_preview: tuple[RunResult, float] | None = None
         self.pose_faces = np.zeros(0, dtype=np.int64)
+        self.history = History()
         self._read_structure()
-        self.mesh_ref = str(self.graph.nodes[self.layers[0]].inputs["mesh"])
+        self.mesh_ref = target_mesh_ref(self.graph, self.result_ref)
 
     def _read_structure(self) -> None:
-        """Find the layers, their chains and the result again (after a structural edit)."""
-        layers = scribble_nodes(self.graph)
-        if not layers:
-            raise GraphError([Problem("(graph)", "it has no scribble node for the studio to edit; "
-                                      "the studio edits layered graphs such as graphs/monster.json "
-                                      "(add a scribble, select, blend_weights and blend chain)")])
+        """Find the layers (there may be none yet), their chains and the result again
+        (after a structural edit)."""
         self.result_ref = result_ref(self.graph)
-        self.layers = layers
+        self.layers = scribble_nodes(self.graph)
         self.chains: dict[str, LayerChain] = {layer: layer_chain(self.graph, layer)
-                                              for layer in layers}
+                                              for layer in self.layers}
 
     @property
     def result_node(self) -> str:
@@ -321,20 +369,18 @@ class StudioModel:
         with self.lock:
             return (self.last or self.run())[ref]
 
-    def _edit(self, node_id: str, apply: Callable[[], None], changes: dict[str, Any],
-              faces: np.ndarray | None = None) -> Edit:
-        """Apply a change to the graph and run; undo it if the graph or the run fails.
+    def _changed(self, apply: Callable[[], None], before: dict[str, NodeSpec]) -> RunResult:
+        """Apply a change to the graph and run; put ``before`` back if the graph or the
+        run fails.
 
-        ``apply`` is a function of no arguments that changes ``self.graph``.
+        ``apply`` is a function of no arguments that changes ``self.graph``;
+        ``before`` is a copy of the graph's nodes from before it.
 
         Raises
         ------
         ValueError
             the change made the graph invalid (the graph's message) or its run failed.
         """
-        start = time.perf_counter()
-        before = {k: NodeSpec(s.id, s.type, dict(s.params), dict(s.inputs), s.cache)
-                  for k, s in self.graph.nodes.items()}
         try:
             apply()
             problems = graph_problems(self.graph)
@@ -350,8 +396,66 @@ class StudioModel:
             self.run()
             # One kind of rejection for callers: the graph's own checks are bad input too.
             raise ValueError(str(error)) from error
+        return result
+
+    def _edit(self, name: str, node_id: str, apply: Callable[[], None],
+              changes: dict[str, Any], faces: np.ndarray | None = None) -> Edit:
+        """Apply a change (see :meth:`_changed`), run, and record it in the history
+        under ``name``, so that it can be undone.
+
+        Raises
+        ------
+        ValueError
+            the change made the graph invalid or its run failed; the graph is as before.
+        """
+        start = time.perf_counter()
+        before = copied(self.graph.nodes)
+        result = self._changed(apply, before)
+        self.history.record(Step(name, node_id, kept_nodes(before),
+                                 kept_nodes(copied(self.graph.nodes))))
         faces = np.zeros(0, dtype=np.int64) if faces is None else faces
-        return Edit(node_id, changes, result, time.perf_counter() - start, faces)
+        return Edit(name, node_id, changes, result, time.perf_counter() - start, faces)
+
+    def _restored(self, step: Step, nodes: dict[str, NodeSpec], name: str) -> Edit:
+        """Put the graph's nodes back as a step left them and run (undo and redo): the
+        parameters are those of a run the session made, so its caches answer."""
+        start = time.perf_counter()
+        self.discard_pose()  # a preview was made on the graph being replaced
+        result = self._changed(lambda: setattr(self.graph, "nodes", copied(nodes)),
+                               copied(self.graph.nodes))
+        return Edit(name, step.node_id, {"restored": step.name}, result,
+                    time.perf_counter() - start)
+
+    def undo(self) -> Edit | None:
+        """Take the last edit back: the graph's nodes as they were before it, and a run
+        that the caches answer. None when there is nothing to undo.
+
+        Raises
+        ------
+        ValueError
+            the graph before it no longer runs (a file it read went); nothing is undone.
+        """
+        with self.lock:
+            step = self.history.undo()
+            if step is None:
+                return None
+            try:
+                return self._restored(step, step.before, f"undo {step.name}")
+            except ValueError:
+                self.history.redo()
+                raise
+
+    def redo(self) -> Edit | None:
+        """Make the last undone edit again (see :meth:`undo`); None when there is none."""
+        with self.lock:
+            step = self.history.redo()
+            if step is None:
+                return None
+            try:
+                return self._restored(step, step.after, f"redo {step.name}")
+            except ValueError:
+                self.history.undo()
+                raise
 
     # -- what is shown ----------------------------------------------------------------
     def target_mesh(self) -> Any:
@@ -458,6 +562,14 @@ class StudioModel:
                 and output_refs_of_type(self.graph, node_id, "Animation")
                 and output_refs_of_type(self.graph, node_id, "Mesh")]
 
+    @locked
+    def warped_sources(self) -> list[str]:
+        """The source candidates that a warp of the graph already fits onto the target
+        (a plain transfer's source): a layer of one of them is ready to paint."""
+        return [node_id for node_id in self.source_candidates()
+                if warp_between(self.graph, output_refs_of_type(self.graph, node_id, "Mesh")[0],
+                                self.mesh_ref) is not None]
+
     # -- scribbles ----------------------------------------------------------------------
     def paint_faces(self, layer: str, faces: np.ndarray, erase: bool = False) -> Edit:
         """Add face ids to a layer's scribble (or remove them) and re-run.
@@ -473,7 +585,8 @@ class StudioModel:
 
         Returns
         -------
-        Edit, with ``result`` None when the scribble already was so.
+        Edit, with ``result`` None when the scribble already was so, and
+        ``notes`` on the layer's selection (see :func:`selection_notes`).
 
         Raises
         ------
@@ -481,18 +594,24 @@ class StudioModel:
             an unknown layer, or face ids that are not ids of the target's faces.
         """
         with self.lock:
-            self.chain(layer)
+            selection = self.chain(layer).selection
             ids = face_ids(faces, len(self.target_mesh().faces))
             mask = painted(self.value(layer), ids, erase)
             changes = scribble_changes(self.graph.nodes[layer].params, mask)
+            name = f"{'erase' if erase else 'paint'} {len(ids)} faces of {layer}"
             if not changes:
-                return Edit(layer, changes, None, 0.0, ids)
+                return Edit(name, layer, changes, None, 0.0, ids)
+            before = None if selection is None else self.value(selection)
 
             def apply() -> None:
-                for name, value in changes.items():
-                    self.session.set(layer, name, value)
+                for param, value in changes.items():
+                    self.session.set(layer, param, value)
 
-            return self._edit(layer, apply, changes, ids)
+            edit = self._edit(name, layer, apply, changes, ids)
+            if selection is None:
+                return edit
+            return replace(edit, notes=selection_notes(
+                before, self.value(selection), edit.result.states[node_of(selection)].warnings))
 
     def paint_stroke(self, layer: str, rays: Sequence[tuple[Sequence[float], Sequence[float]]],
                      radius: float, erase: bool = False) -> Edit | None:
@@ -548,7 +667,9 @@ class StudioModel:
         name : the layer node's id; by default ``layer``, ``layer2``...
 
         Markers come from the landmarks when source and target both have them
-        (procedural creatures), else from another layer of the same source.
+        (procedural creatures), else from a warp the graph already makes from
+        the source onto the target (another layer's, or a plain transfer's),
+        whose parameters the new warp takes, so that its values come from the cache.
 
         Raises
         ------
@@ -576,30 +697,33 @@ class StudioModel:
                                  "or give a creature's parameters")
             animation = output_refs_of_type(graph, source_id, "Animation")[0]
             source_mesh = output_refs_of_type(graph, source_id, "Mesh")[0]
-            markers = self._new_markers(graph, name, source_id, source_mesh)
+            markers, warp_params = self._new_markers(graph, name, source_id, source_mesh)
             base = input_ref(self.graph, self.result_node, "gradients")
             new += layer_specs(name, mode, animation, source_mesh, self.mesh_ref, markers, base,
-                               scribble={"faces": [int(i) for i in ids]})
+                               scribble={"faces": [int(i) for i in ids]},
+                               params={"warp": warp_params})
 
             def apply() -> None:
                 self.graph.nodes = inserted_before(self.graph.nodes, self.result_node, new)
                 self.graph.nodes[self.result_node].inputs["gradients"] = name
 
-            return self._edit(name, apply, {"added": [spec.id for spec in new]}, ids)
+            return self._edit(f"add layer {name} ({mode} of {source_id})", name, apply,
+                              {"added": [spec.id for spec in new]}, ids)
 
     def _new_markers(self, graph: Graph, name: str, source_id: str,
-                     source_mesh: str) -> str | NodeSpec:
-        """Markers for a new layer: from shared landmarks, else another layer's."""
+                     source_mesh: str) -> tuple[str | NodeSpec, dict[str, Any]]:
+        """Markers for a new layer and its warp's parameters: from shared landmarks,
+        else those of a warp from the source onto the target, with its parameters."""
         source_marks = output_refs_of_type(graph, source_id, "Landmarks")
         target_marks = output_refs_of_type(graph, str(node_of(self.mesh_ref)), "Landmarks")
         if source_marks and target_marks:
             return NodeSpec(f"{name}_markers", CREATURE_MARKERS_TYPE,
-                            inputs={"source": source_marks[0], "target": target_marks[0]})
-        for chain in self.chains.values():
-            if chain.source_mesh == source_mesh and chain.markers is not None:
-                return chain.markers
+                            inputs={"source": source_marks[0], "target": target_marks[0]}), {}
+        warp = warp_between(graph, source_mesh, self.mesh_ref)
+        if warp is not None:
+            return str(warp.inputs["markers"]), dict(warp.params)
         raise ValueError(f"no markers between {source_id!r} and the target: it has no "
-                         "landmarks and no layer of it has markers to share")
+                         "landmarks and no warp of the graph fits it onto the target")
 
     def remove_layer(self, layer: str) -> Edit:
         """Take a layer out: whatever read its layer node reads its base instead, and
@@ -627,7 +751,7 @@ class StudioModel:
             def apply() -> None:
                 self.graph.nodes = {k: s for k, s in graph.nodes.items() if k not in gone}
 
-            return self._edit(node, apply, {"removed": sorted(gone)})
+            return self._edit(f"remove layer {node}", node, apply, {"removed": sorted(gone)})
 
     def set_layer(self, layer: str, mode: str | None = None, start: int | None = None,
                   speed: float | None = None) -> Edit:
@@ -646,21 +770,22 @@ class StudioModel:
             changes: dict[str, Any] = {}
             if mode is not None and mode != spec.type:
                 changes["mode"] = mode
-            for name, value in (("start", start), ("speed", speed)):
-                if value is not None and value != self.param(node, name):
-                    changes[name] = value
+            for param, value in (("start", start), ("speed", speed)):
+                if value is not None and value != self.param(node, param):
+                    changes[param] = value
             if not changes:
-                return Edit(node, changes, None, 0.0)
+                return Edit(f"set {node}", node, changes, None, 0.0)
+            name = f"set {node}: " + ", ".join(f"{k} {v}" for k, v in changes.items())
 
             def apply() -> None:
                 if "mode" in changes:
                     self.graph.nodes[node] = NodeSpec(node, mode, spec.params, spec.inputs,
                                                       spec.cache)
-                for name in ("start", "speed"):
-                    if name in changes:
-                        self.session.set(node, name, changes[name])
+                for param in ("start", "speed"):
+                    if param in changes:
+                        self.session.set(node, param, changes[param])
 
-            return self._edit(node, apply, changes)
+            return self._edit(name, node, apply, changes)
 
     # -- markers ----------------------------------------------------------------------
     def add_marker(self, layer: str, source_vertex: int, target_vertex: int) -> Edit:
@@ -678,9 +803,10 @@ class StudioModel:
                     whole_number(target_vertex, "target vertex", 0,
                                  len(self.target_mesh().vertices))]
             pairs = self.markers(layer).tolist()
+            name = f"add marker pair {pair[0]}->{pair[1]} to {chain.markers_node}"
             if pair in pairs:
-                return Edit(str(chain.markers_node), {}, None, 0.0)
-            return self._set_markers(chain, pairs + [pair])
+                return Edit(name, str(chain.markers_node), {}, None, 0.0)
+            return self._set_markers(name, chain, pairs + [pair])
 
     def remove_marker(self, layer: str, index: int) -> Edit:
         """Remove the ``index``-th pair of a layer's markers and re-run.
@@ -696,9 +822,10 @@ class StudioModel:
             index = whole_number(index, "marker index", 0, len(pairs))
             if len(pairs) == 1:
                 raise ValueError("the last marker pair cannot be removed: the warp needs one")
-            return self._set_markers(chain, pairs[:index] + pairs[index + 1:])
+            return self._set_markers(f"remove marker pair {index} of {chain.markers_node}",
+                                     chain, pairs[:index] + pairs[index + 1:])
 
-    def _set_markers(self, chain: LayerChain, pairs: list[list[int]]) -> Edit:
+    def _set_markers(self, name: str, chain: LayerChain, pairs: list[list[int]]) -> Edit:
         """Make the layer's markers node a ``load_markers`` node with these inline pairs.
 
         A node of another type (``creature_markers``) is replaced in place, under
@@ -715,7 +842,7 @@ class StudioModel:
         def apply() -> None:
             self.graph.nodes[node] = NodeSpec(node, LOAD_MARKERS_TYPE, params, inputs, spec.cache)
 
-        return self._edit(node, apply, {"pairs": pairs})
+        return self._edit(name, node, apply, {"pairs": pairs})
 
     # -- pose ---------------------------------------------------------------------------
     def _pose_specs(self, chain: LayerChain, part_faces: np.ndarray, angle: float,
@@ -833,7 +960,8 @@ class StudioModel:
                 self.graph.nodes = inserted_before(committed, self.result_node, moved)
                 self.graph.nodes[self.result_node].inputs["rotations"] = stem
 
-            return self._edit(stem, apply, {"rotations": stem, "angle": angle}, faces)
+            return self._edit(f"pose {stem}: {len(faces)} faces turned {angle:.0f} degrees",
+                              stem, apply, {"rotations": stem, "angle": angle}, faces)
 
     def discard_pose(self, keep_roles: Sequence[str] = ()) -> None:
         """Drop the pose preview's nodes (those of ``keep_roles`` stay)."""
@@ -846,17 +974,20 @@ class StudioModel:
     def saved_graph(self) -> Graph:
         """The graph as it is saved: without the pose preview's nodes."""
         graph = Graph(self.graph.base_dir)
-        graph.nodes = {k: s for k, s in self.graph.nodes.items()
-                       if not k.startswith(TRANSIENT_PREFIX)}
+        graph.nodes = kept_nodes(self.graph.nodes)
         return graph
 
-    def save(self, name: str) -> Path:
+    def save(self, name: str, overwrite: bool = False) -> Path:
         """Write the graph, edits included, as ``name`` inside the graph's folder.
+
+        A file that exists (the graph the studio opened among them) is replaced
+        only when ``overwrite`` says so.
 
         Raises
         ------
         ValueError
-            the name is not a ``.json`` name directly in the folder, or writing failed.
+            the name is not a ``.json`` name directly in the folder, the file
+            exists and ``overwrite`` is false, or writing failed.
         """
         folder = Path(self.graph.base_dir)
         path = inside_folder(folder, name)
@@ -865,6 +996,9 @@ class StudioModel:
         if path.parent != folder.resolve():
             raise ValueError(f"save the graph directly in its folder, not in {path.parent}")
         with self.lock:
+            if path.exists() and not overwrite:
+                raise ValueError(f"{path.name} already exists and was kept: save under "
+                                 "another name, or confirm the overwrite")
             try:
                 save_graph(self.saved_graph(), path)
             except OSError as error:
@@ -895,4 +1029,5 @@ class StudioModel:
                 del self.graph.nodes[node]
             if result.failures:
                 raise ValueError(f"export failed: {result.failures[0]}")
-            return Edit(str(path), {"path": str(path)}, result, time.perf_counter() - start)
+            return Edit(f"export {path.name}", str(path), {"path": str(path)}, result,
+                        time.perf_counter() - start)
