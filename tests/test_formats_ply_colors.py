@@ -13,6 +13,7 @@ from animsynth.nodes.formats import read_mesh, write_mesh
 from animsynth.nodes.formats.ply import vertex_average
 from animsynth.nodes.kernels.errors import InvalidInput
 from animsynth.nodes.kernels.mesh import Mesh, face_areas
+from animsynth.nodes.kernels.raycast import open3d_module
 from animsynth.nodes.kernels.shading import blue_to_red
 from animsynth.runtime import Session
 
@@ -42,7 +43,7 @@ def area_weighted_by_matrix(mesh: Mesh, values: np.ndarray) -> np.ndarray:
 
 
 def test_open3d_reads_one_vertex_colour_per_vertex_matching_ours(indicator_ply):
-    o3d = pytest.importorskip("open3d")
+    o3d = open3d_module()  # open3d as the project loads it (libusb first, where missing)
     folder, mesh, field = indicator_ply
     read = o3d.io.read_triangle_mesh(str(folder / "indicator.ply"))
     colours = np.asarray(read.vertex_colors)

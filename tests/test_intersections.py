@@ -14,6 +14,7 @@ from animsynth.graph import Graph
 from animsynth.nodes.formats import write_animation
 from animsynth.nodes.kernels.intersections import intersecting_pairs, new_pairs, unique_edges
 from animsynth.nodes.kernels.mesh import Animation, Mesh
+from animsynth.nodes.kernels.raycast import open3d_module
 from animsynth.runtime import Session
 from tests.test_geodesic import icosphere
 
@@ -34,7 +35,7 @@ def two_boxes(shift) -> tuple[np.ndarray, np.ndarray]:
 
 def brute_force_pairs(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """open3d's own all-pairs triangle test, without the pairs that share a vertex."""
-    import open3d as o3d
+    o3d = open3d_module()
 
     mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(vertices),
                                      o3d.utility.Vector3iVector(faces))
