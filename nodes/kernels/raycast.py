@@ -22,6 +22,7 @@ system has none, so that a plain ``pip install`` is enough, without root.
 from __future__ import annotations
 
 import ctypes
+import functools
 import sys
 from dataclasses import dataclass
 
@@ -51,6 +52,7 @@ def open3d_module():
     return open3d
 
 
+@functools.cache  # once a process: open3d_module runs for every scene and cast
 def _load_libusb() -> None:
     """Load libusb-1.0 for open3d: the system's, else libusb-package's copy.
 
