@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 
 import animsynth.nodes.steps  # noqa: F401  (registers the node types)
+from animsynth.nodes.kernels import linalg
 from animsynth.graph import load_graph
 from animsynth.nodes.formats.obj import read_obj
 from animsynth.nodes.kernels.mesh import bounding_box_diagonal, face_normals
@@ -135,3 +136,28 @@ def test_17_markers_plain_warp_is_improved_by_refinement():
     # the fit must help by far.
     assert plain.errors.mean() < 2.5
     assert refined.errors.mean() < plain.errors.mean() - 0.5
+
+
+@pytest.mark.skipif(linalg.pardiso_solver_class() is None, reason="MKL PARDISO not installed")
+def test_pardiso_gives_the_superlu_result_to_1e9(monkeypatch):
+    # Horse and camel are below PARDISO_FROM, so the graph solves them by SuperLU;
+    # the million size uses PARDISO. Both must give the same camels.
+    by_superlu = transfer_horse_to_camel(107, True)
+    factored = []
+
+    class CountedPardiso(linalg._PardisoCholesky):
+        def __init__(self, solver_class, matrix):
+            super().__init__(solver_class, matrix)
+            factored.append(matrix.shape[0])
+
+    monkeypatch.setattr(linalg, "PARDISO_FROM", 0)
+    monkeypatch.setattr(linalg, "_PardisoCholesky", CountedPardiso)
+    session = Session(load_graph(GRAPH), cache_dir=False)
+    session.set("markers", "path", str(DATA / "markers-horse-camel-107.txt"))
+    by_pardiso = session.run(targets=["transfer"])["transfer"].frames
+    assert factored, "no system went to PARDISO"
+    camel, _ = _camels()
+    difference = np.abs(by_pardiso - by_superlu).max() / bounding_box_diagonal(camel.vertices)
+    print(f"PARDISO systems {factored}; largest difference {difference:.2e} of the camel's size")
+    assert difference < 1e-9
+    assert np.abs(score(by_pardiso).errors - score(by_superlu).errors).max() < 1e-9

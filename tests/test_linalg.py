@@ -1,0 +1,64 @@
+"""SPDSolver: the two factorizations agree, and either refuses what cannot be solved."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from animsynth.nodes.kernels import linalg
+from animsynth.nodes.kernels.errors import InvalidInput
+
+needs_pardiso = pytest.mark.skipif(linalg.pardiso_solver_class() is None,
+                                   reason="MKL PARDISO not installed")
+
+
+def grid_system(side: int, held: int) -> sp.csc_matrix:
+    """L^T L + W of a side x side grid's graph Laplacian, ``held`` vertices pulled."""
+    path = sp.diags([np.ones(side - 1), -2 * np.ones(side), np.ones(side - 1)], [-1, 0, 1])
+    eye = sp.identity(side)
+    laplacian = (sp.kron(path, eye) + sp.kron(eye, path)).tocsr()
+    pull = np.zeros(side * side)
+    pull[np.linspace(0, side * side - 1, held).astype(int)] = 100.0
+    return (laplacian.T @ laplacian + sp.diags(pull)).tocsc()
+
+
+@needs_pardiso
+def test_pardiso_and_superlu_solve_the_same_system(monkeypatch):
+    matrix = grid_system(40, 12)
+    rhs = np.random.default_rng(1).normal(size=(matrix.shape[0], 3))
+    superlu = linalg.SPDSolver(matrix)
+    monkeypatch.setattr(linalg, "PARDISO_FROM", 0)
+    pardiso = linalg.SPDSolver(matrix)
+    assert (superlu.backend, pardiso.backend) == ("superlu", "pardiso")
+    x = pardiso.solve(rhs)
+    assert np.linalg.norm(matrix @ x - rhs) / np.linalg.norm(rhs) < 1e-9
+    assert np.abs(x - superlu.solve(rhs)).max() < 1e-9 * np.abs(x).max()
+    # One factor, many solves: a vector right-hand side too.
+    assert np.allclose(pardiso.solve(rhs[:, 0]), x[:, 0], rtol=0, atol=1e-12 * np.abs(x).max())
+
+
+@pytest.mark.parametrize("backend", ["superlu", pytest.param("pardiso", marks=needs_pardiso)])
+def test_an_unconstrained_system_is_refused(monkeypatch, backend):
+    if backend == "pardiso":
+        monkeypatch.setattr(linalg, "PARDISO_FROM", 0)
+    # A vertex that no equation mentions: an empty row and column.
+    singular = sp.block_diag([grid_system(12, 3), sp.csc_matrix((1, 1))], format="csc")
+    with pytest.raises(InvalidInput, match="cannot be"):
+        linalg.SPDSolver(singular).solve(np.ones(singular.shape[0]))
+
+
+def test_without_mkl_every_system_goes_to_superlu(monkeypatch):
+    linalg.pardiso_solver_class.cache_clear()
+    monkeypatch.setitem(sys.modules, "pypardiso", None)  # import fails
+    try:
+        assert linalg.pardiso_solver_class() is None
+        monkeypatch.setattr(linalg, "PARDISO_FROM", 0)
+        matrix = grid_system(20, 5)
+        solver = linalg.SPDSolver(matrix)
+        assert solver.backend == "superlu"
+        assert np.linalg.norm(matrix @ solver.solve(np.ones(400)) - 1) < 1e-8
+    finally:
+        linalg.pardiso_solver_class.cache_clear()
