@@ -146,8 +146,8 @@ def test_pardiso_gives_the_superlu_result_to_1e9(monkeypatch):
     factored = []
 
     class CountedPardiso(linalg._PardisoCholesky):
-        def __init__(self, solver_class, matrix):
-            super().__init__(solver_class, matrix)
+        def factor(self, matrix):
+            super().factor(matrix)
             factored.append(matrix.shape[0])
 
     monkeypatch.setattr(linalg, "PARDISO_FROM", 0)

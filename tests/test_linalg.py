@@ -40,6 +40,27 @@ def test_pardiso_and_superlu_solve_the_same_system(monkeypatch):
     assert np.allclose(pardiso.solve(rhs[:, 0]), x[:, 0], rtol=0, atol=1e-12 * np.abs(x).max())
 
 
+@needs_pardiso
+def test_refactoring_reuses_the_analysis_only_for_the_same_pattern(monkeypatch):
+    monkeypatch.setattr(linalg, "PARDISO_FROM", 0)
+    phases = []
+    call = linalg._PardisoCholesky._call
+    monkeypatch.setattr(linalg._PardisoCholesky, "_call",
+                        lambda self, phase, rhs: phases.append(phase) or call(self, phase, rhs))
+    first = grid_system(30, 8)
+    solver = linalg.SPDSolver(first)
+    rhs = np.random.default_rng(2).normal(size=(900, 3))
+    # The warp's fit steps: the diagonal changes, the pattern stays.
+    for matrix in (first + sp.diags(np.linspace(1, 50, 900)), grid_system(31, 8)[:900, :900]):
+        phases.clear()
+        solver.refactor(matrix)
+        x = solver.solve(rhs)
+        expected = linalg._superlu(matrix).solve(rhs)
+        assert np.abs(x - expected).max() < 1e-9 * np.abs(expected).max()
+        analysed = linalg._PardisoCholesky.ANALYSIS in phases
+        assert analysed == (matrix.nnz != first.nnz)
+
+
 @pytest.mark.parametrize("backend", ["superlu", pytest.param("pardiso", marks=needs_pardiso)])
 def test_an_unconstrained_system_is_refused(monkeypatch, backend):
     if backend == "pardiso":

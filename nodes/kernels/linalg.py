@@ -22,6 +22,7 @@ where MKL is missing to SuperLU. cholespy took 42 s on the large one.
 from __future__ import annotations
 
 import functools
+import os
 
 import numpy as np
 import scipy.sparse as sp
@@ -68,14 +69,27 @@ class SPDSolver:
     factored = 0
 
     def __init__(self, matrix: sp.spmatrix) -> None:
-        SPDSolver.factored += 1
         self.n = int(matrix.shape[0])
         pardiso = pardiso_solver_class() if self.n >= PARDISO_FROM else None
-        if pardiso is not None:
-            self.backend = "pardiso"
-            self._factor = _PardisoCholesky(pardiso, matrix)
+        self.backend = "superlu" if pardiso is None else "pardiso"
+        self._factor = None if pardiso is None else _PardisoCholesky(pardiso)
+        self.refactor(matrix)
+
+    def refactor(self, matrix: sp.spmatrix) -> None:
+        """Factor another matrix of the same size in place of this one.
+
+        PARDISO reuses its analysis (the fill-reducing ordering, 60% of a
+        factorization at a million triangles) when the matrix has the sparsity
+        pattern of the one before, as the warp's fit steps do.
+
+        Parameters
+        ----------
+        matrix : (n, n) scipy.sparse matrix, symmetric positive definite
+        """
+        SPDSolver.factored += 1
+        if self.backend == "pardiso":
+            self._factor.factor(matrix)
         else:
-            self.backend = "superlu"
             self._factor = _superlu(matrix)
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
@@ -98,9 +112,12 @@ def pardiso_solver_class() -> type | None:
     try:
         from pypardiso import PyPardisoSolver
 
-        PyPardisoSolver()  # finds and loads MKL's runtime library
+        found = PyPardisoSolver()  # finds and loads MKL's runtime library
     except (ImportError, OSError):
         return None
+    # Without this, every solver searches the whole environment for the library
+    # again (1.3 s each on a loaded machine); the variable is pypardiso's own.
+    os.environ.setdefault("PYPARDISO_MKL_RT", found.libmkl._name)
     return PyPardisoSolver
 
 
@@ -116,27 +133,49 @@ def _superlu(matrix: sp.spmatrix):
 
 
 class _PardisoCholesky:
-    """PARDISO's Cholesky of the upper triangle, factored at construction."""
+    """PARDISO's Cholesky of the upper triangle, by its phases.
 
-    def __init__(self, solver_class: type, matrix: sp.spmatrix) -> None:
+    pypardiso's own ``solve`` compares the matrix with the factored one at every
+    call and cannot keep an analysis for a new matrix; its binding of the phases
+    (``set_phase`` and ``_call_pardiso``, pinned by the dependency's version)
+    can.
+    """
+
+    ANALYSIS, NUMERIC, SOLVE = 11, 22, 33
+
+    def __init__(self, solver_class: type) -> None:
         from pypardiso.pardiso_wrapper import PyPardisoError
 
-        self._error = PyPardisoError
+        self._errors = (PyPardisoError, ValueError)
         self._solver = solver_class(mtype=PARDISO_SPD)
-        self._upper = sp.triu(matrix, format="csr")
-        self._upper.sort_indices()
+        self._upper = None
+
+    def factor(self, matrix: sp.spmatrix) -> None:
+        upper = sp.triu(matrix, format="csr")
+        upper.sort_indices()
+        same_pattern = (self._upper is not None and np.array_equal(upper.indptr, self._upper.indptr)
+                        and np.array_equal(upper.indices, self._upper.indices))
+        phases = (self.NUMERIC,) if same_pattern else (self.ANALYSIS, self.NUMERIC)
+        self._upper = upper
         try:
-            self._solver.factorize(self._upper)
-        except (PyPardisoError, ValueError) as error:
-            raise InvalidInput(f"sparse system of size {matrix.shape[0]} cannot be factored "
+            self._solver._check_A(upper)  # empty rows, index order, dtype
+            for phase in phases:
+                self._call(phase, np.zeros((upper.shape[0], 1)))
+        except self._errors as error:
+            self._upper = None  # the next matrix is analysed afresh
+            raise InvalidInput(f"sparse system of size {upper.shape[0]} cannot be factored "
                                f"(PARDISO: {error})") from None
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         try:
-            return self._solver.solve(self._upper, rhs)
-        except self._error as error:
+            return self._call(self.SOLVE, np.asfortranarray(rhs))
+        except self._errors as error:
             raise InvalidInput(f"sparse system of size {self._upper.shape[0]} cannot be "
                                f"solved (PARDISO: {error})") from None
+
+    def _call(self, phase: int, rhs: np.ndarray) -> np.ndarray:
+        self._solver.set_phase(phase)
+        return self._solver._call_pardiso(self._upper, rhs)
 
     def __del__(self) -> None:
         # PARDISO keeps its factor in MKL's memory, not in Python's: release it.

@@ -156,15 +156,7 @@ def least_squares_mesh(
 ) -> np.ndarray:
     """Least squares mesh (Eqs. 2-4) with soft positional constraints.
 
-    L is built on the mesh scaled to a unit bounding-box diagonal; the
-    positions, and the result, are measured in ``unit`` (so w means the same
-    for meshes of any size).
-
-    Vertices that no usable face references have no Laplacian row or column;
-    unless constrained they would make the system singular, so they keep
-    their own position (scaled by ``unit`` over the mesh's diagonal). A
-    connected part of the mesh without any constraint has no defined
-    position at all and is rejected.
+    One solve of :class:`LeastSquaresMesh`; see there.
 
     Parameters
     ----------
@@ -180,30 +172,82 @@ def least_squares_mesh(
     -------
     (n, 3) float64 array
     """
-    check_mesh(vertices, faces)
-    diagonal = bounding_box_diagonal(vertices)
-    if diagonal <= 0:
-        raise InvalidInput("mesh has a zero bounding box: all vertices coincide")
-    unit = diagonal if unit is None else float(unit)
-    if not (np.isfinite(unit) and unit > 0):
-        raise InvalidInput(f"unit length {unit} must be positive and finite")
-    positions = np.asarray(positions, dtype=np.float64)
-    if not np.isfinite(positions).all():
-        raise InvalidInput("marker positions contain NaN or Inf")
-    n = len(vertices)
-    weight = np.broadcast_to(np.asarray(weight, dtype=np.float64), (len(constrained),))
-    laplacian = mean_value_laplacian(vertices / diagonal, faces)
-    pull = np.bincount(constrained, weights=weight, minlength=n)
-    # Rows and columns of L are non-empty for exactly the vertices of usable faces.
-    connected = np.diff(laplacian.indptr) > 0
-    isolated = ~connected & (pull == 0)
-    _reject_unconstrained_parts(laplacian, connected, pull > 0)
+    return LeastSquaresMesh(vertices, faces, unit).solve(constrained, positions, weight)
 
-    matrix = (laplacian.T @ laplacian + sp.diags(pull + isolated)).tocsc()
-    rhs = np.zeros((n, 3))
-    np.add.at(rhs, constrained, weight[:, None] * positions / unit)
-    rhs[isolated] = vertices[isolated] / diagonal
-    return SPDSolver(matrix).solve(rhs) * unit
+
+class LeastSquaresMesh:
+    """Least squares meshes (Eqs. 2-4) of one mesh, for one set of constraints after another.
+
+    L is built on the mesh scaled to a unit bounding-box diagonal; the
+    positions, and the result, are measured in ``unit`` (so w means the same
+    for meshes of any size). L and L^T L are built once; every set of
+    constraints changes only the diagonal of the normal equations, so their
+    sparsity pattern stays and a big system's factorization reuses its
+    analysis (:meth:`SPDSolver.refactor`): the surface fit's eleven solves
+    at a million triangles.
+
+    Vertices that no usable face references have no Laplacian row or column;
+    unless constrained they would make the system singular, so they keep
+    their own position (scaled by ``unit`` over the mesh's diagonal). A
+    connected part of the mesh without any constraint has no defined
+    position at all and is rejected.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+    unit : float, the length of the positions' space that counts as 1;
+        default the bounding-box diagonal of ``vertices``
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, unit: float | None = None) -> None:
+        check_mesh(vertices, faces)
+        self.diagonal = bounding_box_diagonal(vertices)
+        if self.diagonal <= 0:
+            raise InvalidInput("mesh has a zero bounding box: all vertices coincide")
+        self.unit = self.diagonal if unit is None else float(unit)
+        if not (np.isfinite(self.unit) and self.unit > 0):
+            raise InvalidInput(f"unit length {self.unit} must be positive and finite")
+        self.vertices, self.faces = vertices, faces
+        self.laplacian = mean_value_laplacian(vertices / self.diagonal, faces)
+        self.normal_matrix = (self.laplacian.T @ self.laplacian).tocsc()
+        # Rows and columns of L are non-empty for exactly the vertices of usable faces.
+        self.connected = np.diff(self.laplacian.indptr) > 0
+        self._solver: SPDSolver | None = None
+
+    def solve(
+        self, constrained: np.ndarray, positions: np.ndarray, weight: float | np.ndarray = MARKER_WEIGHT
+    ) -> np.ndarray:
+        """The vertices minimizing Eq. 2 with these constraints.
+
+        Parameters
+        ----------
+        constrained : (q,) int array, constrained vertex indices (repeats add up)
+        positions : (q, 3) float array, where they are held, in ``unit``
+        weight : float or (q,) float array, w of Eq. 2, per constraint if an array
+
+        Returns
+        -------
+        (n, 3) float64 array, in ``unit``
+        """
+        positions = np.asarray(positions, dtype=np.float64)
+        if not np.isfinite(positions).all():
+            raise InvalidInput("marker positions contain NaN or Inf")
+        n = len(self.vertices)
+        weight = np.broadcast_to(np.asarray(weight, dtype=np.float64), (len(constrained),))
+        pull = np.bincount(constrained, weights=weight, minlength=n)
+        isolated = ~self.connected & (pull == 0)
+        _reject_unconstrained_parts(self.laplacian, self.connected, pull > 0)
+
+        matrix = self.normal_matrix + sp.diags(pull + isolated)
+        if self._solver is None:
+            self._solver = SPDSolver(matrix)
+        else:
+            self._solver.refactor(matrix)
+        rhs = np.zeros((n, 3))
+        np.add.at(rhs, constrained, weight[:, None] * positions / self.unit)
+        rhs[isolated] = self.vertices[isolated] / self.diagonal
+        return self._solver.solve(rhs) * self.unit
 
 
 def _reject_unconstrained_parts(
@@ -255,19 +299,17 @@ def warp_meshes(
     markers = check_markers(markers, len(source_vertices), len(target_vertices))
     positions = target_vertices[markers[:, 1]]
     unit = bounding_box_diagonal(target_vertices)
-    source = least_squares_mesh(source_vertices, source_faces, markers[:, 0], positions, weight, unit)
+    source_mesh = LeastSquaresMesh(source_vertices, source_faces, unit)
+    source = source_mesh.solve(markers[:, 0], positions, weight)
     target = least_squares_mesh(target_vertices, target_faces, markers[:, 1], positions, weight, unit)
     if refine:
-        source = fit_to_surface(
-            source_vertices, source_faces, source, target_vertices, target_faces, target, markers,
-            weight=weight,
-        )
+        source = fit_to_surface(source_mesh, source, target_vertices, target_faces, target,
+                                markers, weight=weight)
     return source, target
 
 
 def fit_to_surface(
-    source_vertices: np.ndarray,
-    source_faces: np.ndarray,
+    source: LeastSquaresMesh,
     source_warped: np.ndarray,
     target_vertices: np.ndarray,
     target_faces: np.ndarray,
@@ -292,8 +334,8 @@ def fit_to_surface(
 
     Parameters
     ----------
-    source_vertices : (n_s, 3) float array, the source mesh (its Laplacian)
-    source_faces : (m_s, 3) int array
+    source : LeastSquaresMesh of the source mesh, in the target's unit (its
+        Laplacian, and its factorization's analysis, serve every step)
     source_warped : (n_s, 3) float array, from :func:`warp_meshes`
     target_vertices : (n_t, 3) float array, the target mesh: the markers are held at
         its marker vertices and its bounding-box diagonal is the unit length
@@ -307,15 +349,14 @@ def fit_to_surface(
     -------
     (n_s, 3) float64 array, in the target's coordinates
     """
-    markers = check_markers(markers, len(source_vertices), len(target_vertices))
-    unit = bounding_box_diagonal(target_vertices)
+    markers = check_markers(markers, len(source.vertices), len(target_vertices))
     tree = point_tree(target_warped)
     target_normals = vertex_normals(target_warped, target_faces)
-    n = len(source_vertices)
+    n = len(source.vertices)
     marker_positions = target_vertices[markers[:, 1]]
     fitted = np.asarray(source_warped, dtype=np.float64)
     for closeness in schedule:
-        normals = vertex_normals(fitted, source_faces)
+        normals = vertex_normals(fitted, source.faces)
         _, candidates = tree.query(fitted, k=min(FIT_CANDIDATES, len(target_warped)))
         candidates = candidates.reshape(n, -1)
         facing = np.einsum("ij,ikj->ik", normals, target_normals[candidates]) > 0
@@ -324,13 +365,10 @@ def fit_to_surface(
         plane_normal = target_normals[nearest]
         offset = np.einsum("ij,ij->i", fitted[matched] - target_warped[nearest], plane_normal)
         projected = fitted[matched] - offset[:, None] * plane_normal
-        fitted = least_squares_mesh(
-            source_vertices,
-            source_faces,
+        fitted = source.solve(
             np.concatenate([markers[:, 0], np.flatnonzero(matched)]),
             np.concatenate([marker_positions, projected]),
             np.concatenate([np.full(len(markers), float(weight)), np.full(matched.sum(), closeness)]),
-            unit,
         )
     return fitted
 
