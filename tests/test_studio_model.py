@@ -12,6 +12,7 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import networkx as nx
 import numpy as np
@@ -34,9 +35,12 @@ from animsynth.apps.studio import (
     describe_edit,
     face_groups,
     heat_labels,
+    heat_top,
     inside_folder,
     label_colour,
+    layer_colours,
     layer_labels,
+    legend_html,
     painted,
     part_labels,
     relative,
@@ -44,7 +48,9 @@ from animsynth.apps.studio import (
     scribble_changes,
     scribble_nodes,
 )
-from animsynth.apps.studio.app import history_text
+from animsynth.apps.studio.app import history_text, row_offsets
+from animsynth.apps.studio.model import mirrored_rays, symmetry_plane
+from animsynth.apps.studio.playback import HeldFrames
 from animsynth.graph import load_graph
 from animsynth.graph.model import OutputRef
 from animsynth.nodes.formats import read_animation
@@ -73,6 +79,66 @@ def test_layers_colour_their_faces_later_ones_on_top():
     assert {k: list(v) for k, v in groups.items()} == {-1: [3, 4], 0: [0], 1: [1, 2]}
     np.testing.assert_array_equal(heat_labels(np.array([0.0, 0.5, 1.0, np.nan, 2.0]), 4),
                                   [0, 2, 3, 0, 3])
+
+
+def test_a_layer_keeps_its_colour_while_others_come_and_go():
+    colours = layer_colours(["wings", "legs", "arms"], {})
+    assert colours == {"wings": 0, "legs": 1, "arms": 2}
+    assert layer_colours(["wings", "arms"], colours) == {"wings": 0, "arms": 2}
+    # A new layer takes the free colour; one that comes back takes its own, or, when
+    # another holds it by then, a free one.
+    assert layer_colours(["wings", "arms", "new"], colours) == {"wings": 0, "arms": 2, "new": 1}
+    assert layer_colours(["wings", "new", "legs"], {**colours, "new": 1}) == \
+        {"wings": 0, "new": 1, "legs": 2}
+    labels = layer_labels(4, [np.array([1, 0, 0, 0], bool), np.array([0, 0, 1, 0], bool)], [0, 2])
+    np.testing.assert_array_equal(labels, [0, -1, 2, -1])
+
+
+def test_the_sources_row_lays_boxes_side_by_side_a_gap_apart_whatever_their_sizes():
+    lows = np.array([[0.0, 0.0, 0.0], [-5.0, 2.0, 1.0], [10.0, -1.0, -2.0]])
+    highs = lows + [[1.0, 1.0, 1.0], [4.0, 3.0, 2.0], [2.0, 0.5, 4.0]]
+    offsets = row_offsets(lows, highs, middle=3.0, top=-1.0, depth=0.5, gap=0.25)
+    placed_lows, placed_highs = lows + offsets, highs + offsets
+    np.testing.assert_allclose(placed_lows[1:, 0] - placed_highs[:-1, 0], 0.25)
+    np.testing.assert_allclose((placed_lows[0, 0] + placed_highs[-1, 0]) / 2, 3.0)
+    np.testing.assert_allclose(placed_highs[:, 1], -1.0)
+    np.testing.assert_allclose((placed_lows[:, 2] + placed_highs[:, 2]) / 2, 0.5)
+
+
+class FakeScene:
+    """The part of a viser scene that :class:`HeldFrames` uses (add_frame, visible,
+    remove), without a server."""
+
+    def __init__(self) -> None:
+        self.nodes: dict[str, SimpleNamespace] = {}
+
+    def add_frame(self, name: str, show_axes: bool = True, position=(0.0, 0.0, 0.0)):
+        node = SimpleNamespace(visible=True, position=position,
+                               remove=lambda: self.remove(name))
+        self.nodes[name] = node
+        return node
+
+    def remove(self, name: str) -> None:
+        """Remove a node and its children, as viser does."""
+        for node in [n for n in self.nodes if n == name or n.startswith(name + "/")]:
+            del self.nodes[node]
+
+
+def test_held_frames_are_drawn_once_and_played_by_showing_one_at_a_time():
+    frames = np.arange(12.0).reshape(4, 1, 3)
+    drawn = []
+    scene = FakeScene()
+    held = HeldFrames(scene, "/result", lambda node, key: drawn.append(key) or frames[key],
+                      (frames,))
+    for _ in range(3):  # three loops
+        for frame in range(4):
+            held.show(frame)
+            visible = [key for key, (node, _) in held.nodes.items() if node.visible]
+            assert visible == [frame] and held.drawn()[0, 0] == 3 * frame
+    assert drawn == [0, 1, 2, 3]  # each frame drawn the first time it was shown, only
+    assert held.holds((frames.copy(),)) and not held.holds((frames + 1,))
+    held.remove()
+    assert scene.nodes == {} and held.nodes == {}
 
 
 def test_parts_get_palette_labels_and_sub_meshes_carry_only_their_vertices():
@@ -249,7 +315,7 @@ def test_the_selection_and_weights_overlays_show_the_layers_values(studio):
     selection = np.asarray(studio.value(chain.selection), dtype=bool)
     assert selection.any() and not selection.all()
     np.testing.assert_array_equal(studio.labels("selection", "legs_scribble"),
-                                  np.where(selection, studio.layers.index("legs_scribble"), -1))
+                                  np.where(selection, studio.colours["legs_scribble"], -1))
     weights = studio.value(chain.weights)
     labels = studio.labels("weights", "legs_scribble")
     np.testing.assert_array_equal(labels, heat_labels(weights))
@@ -656,3 +722,59 @@ def test_a_plain_transfer_gets_a_first_layer_that_paints_and_undoes(data_dir):
     np.testing.assert_array_equal(model.animation().frames, unpainted)
     model.undo()
     assert model.layers == [] and model.saved_graph() == load_graph(MONSTER.parent / "horse-camel.json")
+
+
+def test_removing_a_layer_recolours_no_other_and_an_undo_brings_its_colour_back(studio):
+    arms = np.asarray(studio.value("arms_scribble"), dtype=bool)
+    before = studio.labels("scribbles", "arms_scribble")
+    assert studio.colours["arms_scribble"] == 2 and (before[arms] == 2).any()
+    studio.remove_layer("legs_scribble")
+    after = studio.labels("scribbles", "arms_scribble")
+    assert studio.colours["arms_scribble"] == 2
+    np.testing.assert_array_equal(after[arms], 2)  # arms is drawn last: it wins overlaps
+    studio.undo()
+    assert studio.colours["legs_scribble"] == 1
+    np.testing.assert_array_equal(studio.labels("scribbles", "arms_scribble"), before)
+
+
+def test_the_heat_legends_give_the_range_the_colours_span(studio):
+    weights = studio.legend("weights", "legs_scribble")
+    assert (weights.low, weights.high, weights.open_top) == (0.0, 1.0, False)
+    flexibility = studio.value(studio.chains["legs_scribble"].partition).flexibility
+    indicator = studio.legend("indicator", "legs_scribble")
+    assert indicator.open_top and indicator.high == heat_top(flexibility) > 0
+    # The faces at the legend's top and above are red (the last bin), those below not.
+    labels = studio.labels("indicator", "legs_scribble")
+    assert (labels[flexibility >= indicator.high] == 7).all()
+    assert (labels[flexibility < 0.8 * indicator.high] < 7).all()
+    assert studio.legend("scribbles", "legs_scribble") is None
+    html = legend_html(indicator)
+    assert f"{indicator.high:.3g} and above" in html and html.count("rgb(") == 8
+
+
+def test_a_mirrored_stroke_paints_its_mirror_image_across_the_symmetry_plane(studio):
+    mesh = studio.target_mesh()
+    # The monster is its own mirror image across z = 0, its left and right sides.
+    axis, position = studio.mirror_plane()
+    assert axis == 2 and abs(position) < 1e-3
+    assert symmetry_plane(mesh.vertices * [1.0, 1.0, 3.0]) == (2, pytest.approx(position * 3))
+    leg = part_at(studio, "legs_scribble", FRONT_LEFT_LEG)
+    ray = ray_onto(studio, int(leg[len(leg) // 2]))
+    radius = 0.05
+    studio.paint_faces("legs_scribble", np.flatnonzero(studio.value("legs_scribble")), erase=True)
+    studio.paint_stroke("legs_scribble", [ray], radius, mirror=True)
+    painted_faces = np.flatnonzero(studio.value("legs_scribble"))
+    one_side = stroke_faces(mesh.vertices, mesh.faces, [ray], radius)
+    np.testing.assert_array_equal(painted_faces, np.union1d(one_side, stroke_faces(
+        mesh.vertices, mesh.faces, mirrored_rays([ray], (axis, position)), radius)))
+    centroids = face_centroids(mesh.vertices, mesh.faces)
+    assert (centroids[one_side, 2] > 0).all() and (centroids[painted_faces, 2] < 0).sum() >= \
+        0.5 * len(one_side)
+
+
+def test_the_brush_radius_is_bounded_by_the_targets_size(studio):
+    ray = ray_onto(studio, 0)
+    diagonal = np.linalg.norm(np.ptp(studio.target_mesh().vertices, axis=0))
+    with pytest.raises(ValueError, match="at most"):
+        studio.paint_stroke("legs_scribble", [ray], 0.31 * diagonal)
+    assert studio.paint_stroke("legs_scribble", [ray], 0.3 * diagonal) is not None

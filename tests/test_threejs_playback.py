@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from browsertools import CHROMIUM, CHROMIUM_ARGS
 from synthetic import icosphere
 
 from animsynth.nodes.formats import write_animation
@@ -35,9 +36,6 @@ from animsynth.nodes.formats.common import mesh_size
 from animsynth.nodes.formats.gltf import MAX_TARGETS_PER_MESH
 from animsynth.nodes.kernels.mesh import Animation
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync", "--no-first-run"]
 REPO = Path(__file__).resolve().parents[1]
 N_FRAMES, FPS = 2500, 30.0
 # The writer's meshes hold frames 0-511, 511-1022, 1022-1533, 1533-2044 and 2044-2499:

@@ -14,6 +14,7 @@ The package has these parts:
 - :mod:`.overlays`: face labels and their colours;
 - :mod:`.layers`: reading layers out of a graph and rewriting it;
 - :mod:`.history`: the edits that can be undone and redone;
+- :mod:`.playback`: animations held in the browser, each frame sent once;
 - :mod:`.model`: :class:`StudioModel`, the studio without a browser, which
   the tests and the bench call;
 - :mod:`.app`: :class:`StudioApp`, the viser wiring. viser is imported only
@@ -55,11 +56,15 @@ from animsynth.apps.studio.model import (
 )
 from animsynth.apps.studio.overlays import (
     OVERLAYS,
+    Legend,
     compact,
     face_groups,
     heat_labels,
+    heat_top,
     label_colour,
+    layer_colours,
     layer_labels,
+    legend_html,
     part_labels,
     relative,
 )
@@ -68,6 +73,7 @@ __all__ = [
     "StudioApp", "serve", "History", "Step", "LayerChain", "layer_chain", "private_nodes",
     "result_ref", "rewired", "scribble_nodes", "target_mesh_ref", "warp_between", "Edit",
     "StudioModel", "describe_edit", "describe_run", "inside_folder", "painted",
-    "scribble_changes", "selection_notes", "OVERLAYS", "compact", "face_groups", "heat_labels",
-    "label_colour", "layer_labels", "part_labels", "relative",
+    "scribble_changes", "selection_notes", "OVERLAYS", "Legend", "compact", "face_groups",
+    "heat_labels", "heat_top", "label_colour", "layer_colours", "layer_labels", "legend_html",
+    "part_labels", "relative",
 ]

@@ -1,12 +1,16 @@
 """The viser front end of a :class:`~animsynth.apps.studio.model.StudioModel`.
 
-The scene holds the target (left, coloured by the chosen overlay), the
-result (right) and each layer's source animation in a row below them. The
-pointer does what the "tool" says, with viser's scene events:
+The scene holds the target (in the middle, where the camera orbits, coloured
+by the chosen overlay), the result (left) and each layer's source animation
+in a row below them, each labelled; the result and the sources play from
+frames held in the browser (:mod:`.playback`). The pointer does what the
+"tool" says, with viser's scene events:
 
 - paint / erase: drag on the target (a stroke: one dab per pointer move,
-  applied when the button is released), click for one dab, or shift-drag a
-  rectangle (faces seen from the camera whose centroids fall inside);
+  drawn as it goes with the brush's ring and applied when the button is
+  released, mirrored across the target's symmetry plane when asked), click
+  for one dab, or shift-drag a rectangle (faces seen from the camera whose
+  centroids fall inside);
 - markers: click a vertex of the chosen layer's source (shown at rest),
   then one of the target: the pair joins the layer's markers;
 - pose: click a face of a stiff part; the angle slider, or a drag on the
@@ -31,6 +35,7 @@ reported in the tab's status line and the server keeps serving.
 from __future__ import annotations
 
 import contextlib
+import functools
 import threading
 import time
 import traceback
@@ -40,20 +45,30 @@ from typing import Any
 
 import numpy as np
 
-from animsynth.apps.studio.layers import LAYER_TYPES
-from animsynth.apps.studio.model import Edit, StudioModel, describe_edit, describe_run
+from animsynth.apps.studio.layers import LAYER_TYPES, node_of
+from animsynth.apps.studio.model import (
+    Edit,
+    StudioModel,
+    brushed_faces,
+    describe_edit,
+    describe_run,
+)
 from animsynth.apps.studio.overlays import (
+    BASE_COLOUR,
     OVERLAYS,
+    Legend,
     compact,
     face_groups,
     heat_labels,
     label_colour,
+    legend_html,
     relative,
 )
+from animsynth.apps.studio.playback import HeldFrames
 from animsynth.graph.errors import GraphError
 from animsynth.nodes.kernels.camera import Camera, camera_at, camera_basis, project, ray_directions
-from animsynth.nodes.kernels.mesh import face_centroids
-from animsynth.nodes.kernels.picking import nearest_corner, pick_face, screen_turn
+from animsynth.nodes.kernels.mesh import face_centroids, vertex_normals
+from animsynth.nodes.kernels.picking import Hit, nearest_corner, pick_face, screen_turn
 from animsynth.nodes.kernels.rotations import matrices_from_quaternions
 from animsynth.runtime.session import Session
 
@@ -63,10 +78,26 @@ NEW_CREATURE = "(new creature)"
 NO_LAYER = "(no layer yet)"
 # How many edits the history list names.
 HISTORY_SHOWN = 8
-# Two clicks on one button this close are a double click, which means one click.
+# A click on a button this soon after the edit of the tab's last click on it ended is
+# that click's double: one click. Counted from the edit's end, not from the first click,
+# since a busy machine may deliver the second click only once the edit lets it.
 DOUBLE_CLICK_SECONDS = 0.5
 RESULT_COLOUR = (230, 200, 150)
 MARKER_COLOUR = (230, 30, 30)
+# Marker dots, of the target's diagonal: small, so that the paint shows around them.
+MARKER_SIZE = 0.008
+# How far from the target, in the middle of the canvas, the camera frames the layout on
+# each side: fractions of the canvas's half-width and half-height (the control panel
+# covers the right side), on a canvas this wide for its height.
+FRAMED = {"left": 0.92, "right": 0.4, "above": 0.8, "below": 0.85}
+CANVAS_ASPECT = 1.6
+# The brush's ring: segments of its circle, its colour, and how far off the surface the
+# ring and the dabs of a stroke are drawn (of the target's diagonal), in front of its paint.
+RING_SEGMENTS = 48
+RING_COLOUR = (255, 255, 255)
+LIFT = 0.002
+# The chosen source vertex of a marker pair being placed.
+PICKED_COLOUR = (255, 215, 0)
 # No shadows: they add little to meshes side by side and double what a software
 # renderer (a headless browser, a machine without a GPU) draws each frame.
 PLAIN = {"cast_shadow": False, "receive_shadow": False}
@@ -120,33 +151,77 @@ def edit_message(message: str, notes: Sequence[str]) -> str:
     return "\n".join([message, *(f"- warning: {note}" for note in notes)])
 
 
-class ColouredMesh:
-    """A mesh drawn as one viser sub-mesh per face label, each with only its own vertices,
-    so that moving it (a new frame) sends each vertex about once.
+def row_offsets(lows: np.ndarray, highs: np.ndarray, middle: float, top: float, depth: float,
+                gap: float) -> np.ndarray:
+    """Offsets that lay boxes side by side along x, ``gap`` apart, the row centred on
+    x = ``middle``, each box's top at y = ``top`` and its middle at z = ``depth``.
 
-    ``owner`` is whose scene it is drawn in: the server (every tab) or one client.
+    Parameters
+    ----------
+    lows, highs : (k, 3) float arrays, the boxes' corners
+    middle, top, depth, gap : float
+
+    Returns
+    -------
+    (k, 3) float64 array, what to add to each box's points
+    """
+    lows, highs = np.asarray(lows, dtype=np.float64), np.asarray(highs, dtype=np.float64)
+    widths = highs[:, 0] - lows[:, 0]
+    lefts = middle - (widths.sum() + gap * (len(widths) - 1)) / 2 \
+        + np.concatenate([[0.0], np.cumsum(widths[:-1] + gap)])
+    return np.column_stack([lefts - lows[:, 0], top - highs[:, 1],
+                            depth - (lows[:, 2] + highs[:, 2]) / 2])
+
+
+def ring_points(centre: np.ndarray, normal: np.ndarray, radius: float,
+                segments: int = RING_SEGMENTS) -> np.ndarray:
+    """(segments, 2, 3) float32 array: the line segments of a circle of ``radius`` about
+    ``centre`` in the plane normal to ``normal`` (the brush's outline on the surface)."""
+    normal = np.asarray(normal, dtype=np.float64) / np.linalg.norm(normal)
+    helper = np.eye(3)[np.argmin(np.abs(normal))]
+    u = np.cross(normal, helper)
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+    angles = np.linspace(0.0, 2 * np.pi, segments + 1)
+    points = centre + radius * (np.cos(angles)[:, None] * u + np.sin(angles)[:, None] * v)
+    return np.stack([points[:-1], points[1:]], axis=1).astype(np.float32)
+
+
+class ColouredMesh:
+    """A mesh drawn as one viser sub-mesh per face label (viser's simple meshes take one
+    colour each), each with only its own vertices.
+
+    ``scene`` is whose scene it is drawn in: the server's (every tab) or one client's.
     """
 
-    def __init__(self, owner: Any, name: str, faces: np.ndarray, labels: np.ndarray,
-                 colours: Callable[[int], tuple[int, int, int]], vertices: np.ndarray,
-                 position: np.ndarray) -> None:
+    def __init__(self, scene: Any, name: str, faces: np.ndarray, labels: np.ndarray,
+                 colours: Callable[[int], tuple[int, int, int]], vertices: np.ndarray) -> None:
         self.groups = []
         for label, ids in face_groups(labels).items():
             used, local = compact(faces[ids])
-            handle = owner.scene.add_mesh_simple(
-                f"{name}/{label + 1}", vertices[used], local, color=colours(label),
-                side="double", position=tuple(position), **PLAIN)
+            handle = scene.add_mesh_simple(f"{name}/{label + 1}", vertices[used], local,
+                                           color=colours(label), side="double", **PLAIN)
             self.groups.append((used, handle))
-
-    def move(self, vertices: np.ndarray) -> None:
-        """Show new vertex positions (n, 3)."""
-        for used, handle in self.groups:
-            handle.vertices = vertices[used].astype(np.float32)
 
     def remove(self) -> None:
         """Take the mesh's sub-meshes out of the scene."""
         for _, handle in self.groups:
             handle.remove()
+
+
+class LiveStroke:
+    """A stroke being dragged, as the brush draws it before it is applied.
+
+    ``rays`` are its pointer rays so far (the tab's ``stroke``), ``covered``
+    the faces the dabs drawn cover, ``drawn`` how many rays those count; one
+    thread at a time draws (``lock``).
+    """
+
+    def __init__(self, rays: list[tuple[np.ndarray, np.ndarray]], n_faces: int) -> None:
+        self.rays = rays
+        self.covered = np.zeros(n_faces, dtype=bool)
+        self.drawn = 0
+        self.lock = threading.Lock()
 
 
 class Tab:
@@ -177,6 +252,10 @@ class Tab:
         self.source_markers: tuple[str, np.ndarray, Any] | None = None
         self.pose_face: int | None = None
         self.target: ColouredMesh | None = None
+        # The live brush: the stroke being dragged (None between strokes), and where the
+        # ring was last drawn (point, normal).
+        self.live: LiveStroke | None = None
+        self.ring_at: tuple[np.ndarray, np.ndarray] | None = None
         with slots["status"]:
             self.status = gui.add_markdown("")
         with slots["tools"]:
@@ -186,7 +265,10 @@ class Tab:
             step, largest, initial = radius
             self.radius = gui.add_slider("brush radius", min=step, max=largest, step=step,
                                          initial_value=initial)
+            self.mirror = gui.add_checkbox("mirror", False,
+                                           hint="paint across the target's symmetry plane too")
             self.overlay = gui.add_dropdown("overlay", OVERLAYS, initial_value=OVERLAYS[0])
+            self.legend = gui.add_html("")
         with slots["layer settings"]:
             self.mode = gui.add_dropdown("mode", LAYER_TYPES, initial_value=LAYER_TYPES[0])
             self.start = gui.add_number("start frame", 0, min=0, step=1)
@@ -261,23 +343,40 @@ class StudioApp:
         self.model = model
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.port = self.server.get_port()
-        self.result_handle: Any = None
-        self.sources: dict[str, ColouredMesh] = {}
+        # The result's frames and each layer's source's, held in the browser (see
+        # playback.py); a pose preview is the result's frame "preview".
+        self.result: HeldFrames | None = None
+        self.preview: np.ndarray | None = None
+        self.sources: dict[str, HeldFrames] = {}
         self.frame = 0
         self.tabs: dict[int, Tab] = {}
         # What is running, for the busy line; guarded, as pool threads and the event
         # loop start and finish edits.
         self.running: list[str] = []
         self.running_lock = threading.Lock()
-        # When each tab last clicked each button, by what it started (see _button).
+        # When each tab's last click on each button ended, by what it started (_button).
         self.clicked: dict[str, float] = {}
         self.stopped = threading.Event()
-        mesh = model.target_mesh()
+        # The target's mesh, which the studio never changes: the brush reads it without
+        # waiting for an edit to finish, and draws its dabs just off its surface.
+        self.mesh = mesh = model.target_mesh()
         self.diagonal = float(np.linalg.norm(np.ptp(mesh.vertices, axis=0))) or 1.0
-        self.result_offset = np.array([1.2 * float(np.ptp(mesh.vertices[:, 0]))
-                                       + 0.1 * self.diagonal, 0.0, 0.0])
+        self.lifted = mesh.vertices + LIFT * self.diagonal * vertex_normals(mesh.vertices,
+                                                                            mesh.faces)
+        model.mirror_plane()  # found now, so that a mirrored stroke's dabs need not wait
+        # The result is drawn left of the target: the camera orbits the target, in the
+        # middle of the canvas, and the control panel covers the canvas's right side.
+        self.result_offset = -np.array([1.2 * float(np.ptp(mesh.vertices[:, 0]))
+                                        + 0.1 * self.diagonal, 0.0, 0.0])
         self._build_gui(graph_name)
         self._frame_camera(mesh.vertices)
+        top = np.array([0.0, mesh.vertices[:, 1].max() + 0.03 * self.diagonal, 0.0])
+        middle = (mesh.vertices.min(axis=0) + mesh.vertices.max(axis=0)) / 2 * [1, 0, 1]
+        self.server.scene.add_label("/labels/target", "target: paint here",
+                                    position=tuple(middle + top), anchor="bottom-center")
+        self.server.scene.add_label("/labels/result", "result",
+                                    position=tuple(middle + top + self.result_offset),
+                                    anchor="bottom-center")
         self.server.scene.on_click()(self._for_tab(self._on_click))
         self.server.scene.on_rect_select(modifier="shift")(self._for_tab(self._on_rectangle))
         self.refresh()
@@ -291,8 +390,9 @@ class StudioApp:
     def _build_gui(self, graph_name: str) -> None:
         """The shared panel, top to bottom; each tab's own controls go in its slots."""
         gui, model = self.server.gui, self.model
-        gui.add_markdown("**animsynth studio**: drag on the left mesh to paint (shift-drag: a "
-                         "rectangle); Ctrl+Z undoes, Ctrl+Shift+Z redoes")
+        gui.add_markdown("**animsynth studio**: drag on the target to paint (shift-drag: a "
+                         "rectangle; Page Up / Down: brush size); Ctrl+Z undoes, Ctrl+Shift+Z "
+                         "redoes")
         self.busy = gui.add_markdown("")
         self.busy_bar = gui.add_progress_bar(100.0, animated=True, visible=False)
         self.slots = {"status": gui.add_folder(None)}
@@ -301,6 +401,9 @@ class StudioApp:
         self.history = gui.add_markdown("")
         self.slots["tools"] = gui.add_folder(None)
         self.source_heat = gui.add_checkbox("sources by indicator", True)
+        # Each source is coloured by its flexibility over its own 95th percentile.
+        self.source_legend = gui.add_html(legend_html(Legend(
+            "sources: flexibility / its 95th percentile", 0.0, 1.0, open_top=True)))
         frames = model.animation().frames
         self.frame_slider = gui.add_slider("frame", min=0, max=max(len(frames) - 1, 1), step=1,
                                            initial_value=0)
@@ -336,6 +439,13 @@ class StudioApp:
         redo_key = gui.add_command("redo", hotkey="Z", modifier="cmd/ctrl+shift")
 
         self.source_heat.on_update(self._guarded(lambda _: self.refresh()))
+        self.source_heat.on_update(lambda _: setattr(self.source_legend, "visible",
+                                                     self.source_heat.value))
+        # viser's hotkeys have no [ and ]: page up and down size the brush instead.
+        for label, key, factor in (("larger brush", "pageup", 1.25),
+                                   ("smaller brush", "pagedown", 0.8)):
+            gui.add_command(label, hotkey=key).on_trigger(self._for_tab(
+                functools.partial(self._resize_event, factor=factor)))
         self.frame_slider.on_update(self._guarded(lambda _: self.show_frame(int(self.frame_slider.value))))
         for button, action in ((self.undo, self._undo), (self.redo, self._redo),
                                (self.add_layer, self._add_layer), (self.save, self._save),
@@ -355,6 +465,7 @@ class StudioApp:
             for control in (tab.layer, tab.overlay, tab.tool):
                 control.on_update(lambda _, tab=tab: self._attempt(tab, self.refresh_tab))
             tab.angle.on_update(lambda _, tab=tab: self._attempt(tab, self._preview_pose))
+            tab.radius.on_update(lambda _, tab=tab: self._attempt(tab, self._draw_ring, None))
             for button, action in ((tab.apply_layer, self._apply_layer),
                                    (tab.remove_layer, self._remove_layer),
                                    (tab.remove_marker, self._remove_marker),
@@ -372,17 +483,27 @@ class StudioApp:
         self.tabs.pop(int(client.client_id), None)
 
     def _frame_camera(self, vertices: np.ndarray) -> None:
-        # The creatures and most scanned meshes are y-up; look at the target and result pair
-        # from the front and a little above, the sources' row in view below them.
+        # The creatures and most scanned meshes are y-up. The camera orbits the target
+        # (what is painted), seen from the front and a little above, far enough back that
+        # the result on its left and the sources' row below are in view (FRAMED).
         self.server.scene.set_up_direction("+y")
-        low = vertices.min(axis=0) - [0.0, self.source_drop(), 0.0]
-        high = vertices.max(axis=0) + self.result_offset
-        # Aim right of the middle, so that the meshes sit left of the control panel.
-        centre = (low + high) / 2 + [0.12 * (high[0] - low[0]), 0.0, 0.0]
         camera = self.server.initial_camera
+        centre = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
+        boxes = [(vertices.min(axis=0), vertices.max(axis=0)),
+                 (vertices.min(axis=0) + self.result_offset,
+                  vertices.max(axis=0) + self.result_offset)]
+        boxes += [(low + offset, high + offset) for offset, (low, high)
+                  in zip(self.source_offsets().values(), self.source_boxes().values())]
+        lows, highs = np.array([low for low, _ in boxes]), np.array([high for _, high in boxes])
+        extents = {"left": centre[0] - lows[:, 0].min(), "right": highs[:, 0].max() - centre[0],
+                   "above": highs[:, 1].max() - centre[1], "below": centre[1] - lows[:, 1].min()}
+        tan_half = np.tan(camera.fov / 2)
+        distance = max(extent / (FRAMED[side] * tan_half * (CANVAS_ASPECT if side in
+                                                            ("left", "right") else 1.0))
+                       for side, extent in extents.items())
+        direction = np.array([0.0, 0.2, 1.0]) / np.linalg.norm([0.0, 0.2, 1.0])
         camera.look_at = tuple(centre)
-        camera.position = tuple(centre + np.array([0.0, 0.2, 1.0])
-                                * 0.65 * float(np.linalg.norm(high - low)))
+        camera.position = tuple(centre + direction * distance)
 
     # -- running callbacks ---------------------------------------------------------------
     def _guarded(self, callback: Callable[[Any], None]) -> Callable[[Any], None]:
@@ -418,9 +539,9 @@ class StudioApp:
                 key: bool = False) -> Callable[[Any], Awaitable[None]]:
         """A button's (or, with ``key``, a hotkey's) callback: ``action`` runs in a thread
         for the tab that clicked, unless an edit is running (the click is refused and
-        the tab told), or the tab clicked the same button a double click's time ago
-        (the second click of a double click is the first one's, even when its edit was
-        quick; a key pressed twice means twice).
+        the tab told), or the edit of the tab's last click on the same button ended a
+        double click's time ago (the second click of a double click is the first one's,
+        even when its edit was quick; a key pressed twice means twice).
 
         It is async so that viser runs it on its event loop, clicks in the order they
         came, each seeing what the one before started.
@@ -432,7 +553,7 @@ class StudioApp:
             what = f"{event.target.label} (tab {tab.client_id})"
             now = time.monotonic()
             double = not key and now - self.clicked.get(what, -np.inf) < DOUBLE_CLICK_SECONDS
-            self.clicked[what] = now
+            self.clicked[what] = now  # and again when its edit ends (_run)
             if not self._start(what, exclusive=True):
                 tab.say(f"busy with {', '.join(self.running)}: wait until it is done")
             elif double:  # counted and done at once, so that no other edit starts between
@@ -461,6 +582,7 @@ class StudioApp:
         try:
             self._attempt(tab, action, *args)
         finally:
+            self.clicked[what] = time.monotonic()
             self._finish(what)
 
     def _queued(self, tab: Tab, what: str, action: Callable[..., None], *args: Any) -> None:
@@ -526,76 +648,125 @@ class StudioApp:
             else self.model.labels(overlay, layer)
         if tab.tool.value == "pose" and tab.pose_face is not None and layer is not None:
             overlay, labels = "selection", np.full(len(mesh.faces), -1)
-            labels[self.model.pose_faces] = self.model.layers.index(layer)
+            labels[self.model.pose_faces] = self.model.colours[layer]
+        legend = None if layer is None else self.model.legend(overlay, layer)
+        tab.legend.content = "" if legend is None else legend_html(legend)
         if tab.target is not None:
             tab.target.remove()
-        tab.target = ColouredMesh(tab.client, "/target", mesh.faces, labels,
-                                  lambda label: label_colour(overlay, label), mesh.vertices,
-                                  np.zeros(3))
+        tab.target = ColouredMesh(tab.client.scene, "/target", mesh.faces, labels,
+                                  lambda label: label_colour(overlay, label), mesh.vertices)
         for _, handle in tab.target.groups:
             handle.on_drag("left")(self._on_drag)
 
-    def source_drop(self) -> float:
-        """How far below the target the row of sources is drawn."""
-        return 1.2 * float(np.ptp(self.model.target_mesh().vertices[:, 1])) + 0.1 * self.diagonal
+    def source_boxes(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Each layer's source's bounding box over all its frames (a gallop that moves
+        forward takes its whole path), by layer."""
+        boxes = {}
+        for layer in self.model.layers:
+            if self.model.chains[layer].source:
+                frames = self.model.source_animation(layer).frames.reshape(-1, 3)
+                boxes[layer] = (frames.min(axis=0), frames.max(axis=0))
+        return boxes
 
     def source_offsets(self) -> dict[str, np.ndarray]:
-        """Where each layer's source is drawn: centred in equal slots of a row under the
-        target and the result."""
+        """Where each layer's source is drawn: side by side in a row under the target and
+        the result, centred under both, never overlapping (:func:`row_offsets`)."""
         target = self.model.target_mesh().vertices
-        layers = [layer for layer in self.model.layers if self.model.chains[layer].source]
-        left, right = target[:, 0].min(), target[:, 0].max() + self.result_offset[0]
-        slot = (right - left) / max(len(layers), 1)
-        centre_y = target[:, 1].mean() - self.source_drop()
-        offsets = {}
-        for index, layer in enumerate(layers):
-            rest = self.model.source_animation(layer).reference.vertices
-            middle = (rest.min(axis=0) + rest.max(axis=0)) / 2
-            offsets[layer] = np.array([left + (index + 0.5) * slot, centre_y,
-                                       target[:, 2].mean()]) - middle
-        return offsets
+        boxes = self.source_boxes()
+        if not boxes:
+            return {}
+        lows, highs = (np.array([box[i] for box in boxes.values()]) for i in (0, 1))
+        middle = (target[:, 0].min() + target[:, 0].max() + self.result_offset[0]) / 2
+        top = target[:, 1].min() - 0.1 * self.diagonal
+        offsets = row_offsets(lows, highs, middle, top, float(target[:, 2].mean()),
+                              0.05 * self.diagonal)
+        return dict(zip(boxes, offsets))
 
     def show_sources(self) -> None:
-        """Draw each layer's source, by its indicator when asked (blue stiff, red flexible)."""
-        for source in self.sources.values():
-            source.remove()
-        self.sources = {}
-        for layer, offset in self.source_offsets().items():
-            index = self.model.layers.index(layer)
+        """Draw each layer's source, by its indicator when asked (blue stiff, red flexible).
+
+        A source whose animation and colours are those already held in the browser
+        stays there (moved, when the row was rearranged); the others are drawn anew.
+        """
+        offsets = self.source_offsets()
+        for layer in set(self.sources) - set(offsets):
+            self.sources.pop(layer).remove()
+        for layer, offset in offsets.items():
             animation = self.model.source_animation(layer)
-            faces = animation.reference.faces
             indicator = self.model.source_indicator(layer)
             by_indicator = bool(self.source_heat.value) and indicator is not None
-            # Plain, a source is drawn in its layer's colour (label = layer index).
+            # Plain, a source is drawn in its layer's colour.
             overlay = "indicator" if by_indicator else "scribbles"
             labels = heat_labels(relative(indicator)) if by_indicator \
-                else np.full(len(faces), index)
-            self.sources[layer] = ColouredMesh(
-                self.server, f"/sources/{layer}", faces, labels,
-                lambda label, overlay=overlay: label_colour(overlay, label),
-                animation.reference.vertices, offset)
+                else np.full(len(animation.reference.faces), self.model.colours[layer])
+            made_of = (animation.frames, animation.reference.vertices, labels)
+            held = self.sources.get(layer)
+            if held is not None and held.holds(made_of):
+                held.move_to(offset)
+                continue
+            if held is not None:
+                held.remove()
+            self.sources[layer] = HeldFrames(
+                self.server.scene, f"/sources/{layer}",
+                functools.partial(self._draw_source, animation, labels, overlay), made_of,
+                tuple(offset))
+            low, high = self.source_boxes()[layer]
+            self.server.scene.add_label(
+                f"/sources/{layer}/label",
+                f"{node_of(self.model.chains[layer].source)}",
+                position=((low[0] + high[0]) / 2, high[1] + 0.02 * self.diagonal,
+                          (low[2] + high[2]) / 2), anchor="bottom-center")
+
+    def _draw_source(self, animation: Any, labels: np.ndarray, overlay: str, node: str,
+                     key: int | str) -> ColouredMesh:
+        """One frame of a source (``"rest"``: its rest pose), coloured by face label."""
+        vertices = animation.reference.vertices if key == "rest" else animation.frames[key]
+        return ColouredMesh(self.server.scene, node, animation.reference.faces, labels,
+                            lambda label: label_colour(overlay, label), vertices)
 
     def show_markers(self, tab: Tab) -> None:
-        """Show a tab's layer's marker pairs on its source (at rest) and on the target."""
+        """Show a tab's layer's marker pairs on the target and its source, numbered as the
+        marker list numbers them in the markers tool (the sources at rest), and the source
+        vertex of a pair being placed."""
         layer = tab.chosen_layer()
         chain = None if layer is None else self.model.chains[layer]
+        scene = tab.client.scene
+        for node in ("/markers", "/marker_numbers"):  # the last layer's
+            scene.remove_by_name(node)
+        tab.source_markers = None
         if chain is None or chain.markers is None or chain.source_mesh is None:
             tab.marker_list.content = "this layer has no markers node"
-            tab.source_markers = None
-            for cloud in ("/markers/target", "/markers/source"):  # the last layer's
-                tab.client.scene.remove_by_name(cloud)
             return
         pairs = self.model.markers(layer)
         source_mesh = self.model.value(chain.source_mesh)
-        size = 0.015 * self.diagonal
-        tab.client.scene.add_point_cloud(
-            "/markers/target", self.model.target_mesh().vertices[pairs[:, 1]], MARKER_COLOUR,
-            point_size=size, point_shape="circle")
+        offset = self.source_offsets().get(layer, np.zeros(3))
+        target = self.mesh.vertices[pairs[:, 1]]
+        size = MARKER_SIZE * self.diagonal
+        scene.add_frame("/markers", show_axes=False)
+        scene.add_point_cloud("/markers/target", target, MARKER_COLOUR, point_size=size,
+                              point_shape="circle")
         # Kept, so that the source's markers move with its frames (see show_frame).
-        tab.source_markers = (layer, pairs[:, 0], tab.client.scene.add_point_cloud(
-            "/markers/source", source_mesh.vertices[pairs[:, 0]], MARKER_COLOUR,
-            point_size=size, point_shape="circle", precision="float32",
-            position=tuple(self.source_offsets().get(layer, np.zeros(3)))))
+        shown = self.source_shown(layer) if layer in self.sources else source_mesh.vertices
+        tab.source_markers = (layer, pairs[:, 0], scene.add_point_cloud(
+            "/markers/source", shown[pairs[:, 0]], MARKER_COLOUR,
+            point_size=size, point_shape="circle", precision="float32", position=tuple(offset)))
+        # Numbered in the markers tool (where a pair is removed by its number); while
+        # painting, the numbers would hide the paint.
+        numbered = [("target", target), ("source", source_mesh.vertices[pairs[:, 0]] + offset)] \
+            if tab.tool.value == "markers" else []
+        scene.add_frame("/marker_numbers", show_axes=False)
+        for where, points in numbered:
+            for index, point in enumerate(points):
+                scene.add_label(f"/marker_numbers/{where}/{index}", str(index),
+                                position=tuple(point), font_screen_scale=0.6,
+                                anchor="bottom-left")
+        if tab.pending_source_vertex is not None and tab.pending_source_vertex[0] == layer:
+            vertex = tab.pending_source_vertex[1]
+            point = source_mesh.vertices[vertex] + offset
+            scene.add_point_cloud("/markers/picked", point[None], PICKED_COLOUR,
+                                  point_size=2 * size, point_shape="circle")
+            scene.add_label("/marker_numbers/picked", f"source vertex {vertex}",
+                            position=tuple(point), anchor="bottom-right")
         listed = ", ".join(f"{i}: {s}->{t}" for i, (s, t) in enumerate(pairs.tolist()))
         tab.marker_list.content = f"{len(pairs)} pairs (source->target vertex): {listed}"
 
@@ -607,34 +778,47 @@ class StudioApp:
     def _show_frame(self, frame: int) -> None:
         animation = self.model.animation()
         self.frame = frame % len(animation.frames)
-        vertices = animation.frames[self.frame].astype(np.float32)
-        if self.result_handle is None:
-            self.result_handle = self.server.scene.add_mesh_simple(
-                "/result", vertices, animation.reference.faces, color=RESULT_COLOUR,
-                side="double", position=tuple(self.result_offset), **PLAIN)
-        else:
-            # Only the positions change from frame to frame: send those alone.
-            self.result_handle.vertices = vertices
+        if self.result is None or not self.result.holds((animation.frames,)):
+            if self.result is not None:
+                self.result.remove()
+            self.result = HeldFrames(self.server.scene, "/result",
+                                     functools.partial(self._draw_result, animation),
+                                     (animation.frames,), tuple(self.result_offset))
+        self.result.show(self.frame)
         # Markers are placed on the rest pose: a tab in the markers tool sees its sources
         # still, but the sources are shared, so they rest while any tab places markers.
         tabs = self.live_tabs()
         at_rest = any(tab.tool.value == "markers" for tab in tabs)
-        shown = {}
         for layer, source in self.sources.items():
-            animation = self.model.source_animation(layer)
-            shown[layer] = animation.reference.vertices if at_rest \
-                else animation.frames[self.model.source_frame(layer, self.frame)]
-            source.move(shown[layer])
+            source.show("rest" if at_rest else self.model.source_frame(layer, self.frame))
         for tab in tabs:
-            if tab.source_markers is not None and tab.source_markers[0] in shown:
+            if tab.source_markers is not None and tab.source_markers[0] in self.sources:
                 layer, vertices, cloud = tab.source_markers
-                cloud.points = shown[layer][vertices].astype(np.float32)
+                cloud.points = self.source_shown(layer)[vertices].astype(np.float32)
+
+    def source_shown(self, layer: str) -> np.ndarray:
+        """(n, 3) array, the vertices of the frame of a layer's source on screen."""
+        animation, key = self.model.source_animation(layer), self.sources[layer].shown
+        return animation.reference.vertices if key in ("rest", None) else animation.frames[key]
+
+    def _draw_result(self, animation: Any, node: str, key: int | str) -> Any:
+        """One frame of the result (``"preview"``: the pose preview's frame)."""
+        vertices = self.preview if key == "preview" else animation.frames[key]
+        return self.server.scene.add_mesh_simple(
+            f"{node}/mesh", np.asarray(vertices, dtype=np.float32), animation.reference.faces,
+            color=RESULT_COLOUR, side="double", **PLAIN)
+
+    def shown_result(self) -> np.ndarray:
+        """(n, 3) float32 array, the vertices of the result's frame on screen (or of the
+        pose preview)."""
+        return np.asarray(self.result.drawn().vertices)
 
     # -- pointer ----------------------------------------------------------------------
     def _on_click(self, tab: Tab, event: Any) -> None:
         tool = str(tab.tool.value)
         if tool in ("paint", "erase"):
             rays = [(np.asarray(event.ray_origin), np.asarray(event.ray_direction))]
+            self._draw_ring(tab, pick_face(self.mesh.vertices, self.mesh.faces, *rays[0]))
             self._queued(tab, f"{tool} dab (tab {tab.client_id})", self._finish_stroke, rays)
         elif tool == "markers":
             self._place_marker(tab, np.asarray(event.ray_origin), np.asarray(event.ray_direction))
@@ -663,9 +847,13 @@ class StudioApp:
             return
         if event.phase == "start":
             tab.stroke = []
+            tab.live = LiveStroke(tab.stroke, len(self.mesh.faces))
         tab.stroke.append(pointer_ray(view_of(event.client.camera), event.end_screen_pos))
-        if event.phase == "end":
-            rays, tab.stroke = tab.stroke, []
+        if event.phase != "end" and tab.live is not None:
+            threading.Thread(target=self._show_dabs, args=(tab, tab.live), daemon=True).start()
+        else:
+            # A thread still drawing the stroke's dabs draws no more.
+            rays, tab.stroke, tab.live = tab.stroke, [], None
             # viser ends the drags of a tab that closes, after it is gone from the clients:
             # that stroke was never finished, and is not applied.
             if event.client_id not in self.server.get_clients():
@@ -695,9 +883,72 @@ class StudioApp:
 
     def _finish_stroke(self, tab: Tab, rays: list[tuple[np.ndarray, np.ndarray]]) -> None:
         erase = tab.tool.value == "erase"
-        edit = self.model.paint_stroke(tab.layer_name(), rays, float(tab.radius.value),
-                                       erase=erase)
-        self._painted(tab, edit, erase, "the stroke missed the target", "")
+        try:
+            edit = self.model.paint_stroke(tab.layer_name(), rays, float(tab.radius.value),
+                                           erase=erase, mirror=bool(tab.mirror.value))
+            self._painted(tab, edit, erase, "the stroke missed the target", "")
+        finally:
+            # The target now shows the stroke (or why not): its dabs and the ring go,
+            # unless the tab is dragging the next stroke already.
+            if tab.live is None:
+                tab.ring_at = None
+                for node in ("/brush/dabs", "/brush/ring"):
+                    tab.client.scene.remove_by_name(node)
+
+    # -- the live brush -----------------------------------------------------------------
+    def _show_dabs(self, tab: Tab, live: LiveStroke) -> None:
+        """Draw the dabs that a stroke being dragged covers so far, and the ring where the
+        pointer is; run in a thread for each move, one at a time per stroke (a move that
+        arrives while dabs are drawn is drawn by the thread drawing them). Nothing here
+        waits: the event loop that delivers the moves never does."""
+        while live is tab.live and live.drawn < len(live.rays):
+            if not live.lock.acquire(blocking=False):
+                return
+            try:
+                if live is tab.live:
+                    self._draw_dabs(tab, live)
+            finally:
+                live.lock.release()
+
+    def _draw_dabs(self, tab: Tab, live: LiveStroke) -> None:
+        # Only the moves not drawn yet, from the last one drawn (the sweep between them):
+        # what the whole stroke covers is the union, as paint_stroke will apply it.
+        count, radius = len(live.rays), float(tab.radius.value)
+        mirror = self.model.symmetry if tab.mirror.value else None
+        faces = brushed_faces(self.mesh.vertices, self.mesh.faces,
+                              live.rays[max(live.drawn - 1, 0):count], radius, mirror)
+        live.covered[faces] = True
+        live.drawn = count
+        used, local = compact(self.mesh.faces[np.flatnonzero(live.covered)])
+        # Paint not yet applied is the layer's colour, lighter; erasing shows the plain mesh.
+        layer = tab.chosen_layer()
+        colour = BASE_COLOUR if tab.tool.value == "erase" or layer is None else tuple(
+            (c + 255) // 2 for c in label_colour("scribbles", self.model.colours[layer]))
+        if len(used):
+            tab.client.scene.add_mesh_simple("/brush/dabs", self.lifted[used], local,
+                                             color=colour, side="double", **PLAIN)
+        self._draw_ring(tab, pick_face(self.mesh.vertices, self.mesh.faces, *live.rays[count - 1]))
+
+    def _draw_ring(self, tab: Tab, hit: Hit | None) -> None:
+        """The brush's outline where a ray met the target, or (no hit given) where it last
+        did, at the tab's radius (a hotkey resized it). viser reports no pointer moves
+        without a button held: the ring follows drags and clicks, until they are applied."""
+        if hit is not None:
+            a, b, c = self.mesh.vertices[self.mesh.faces[hit.face]]
+            tab.ring_at = (hit.point, np.cross(b - a, c - a))
+        if tab.ring_at is None:
+            return
+        point, normal = tab.ring_at
+        normal = normal / np.linalg.norm(normal)
+        tab.client.scene.add_line_segments(
+            "/brush/ring", ring_points(point + LIFT * self.diagonal * normal, normal,
+                                       float(tab.radius.value)),
+            RING_COLOUR, thickness=2.0, thickness_units="screen")
+
+    def _resize_event(self, tab: Tab, event: Any, factor: float) -> None:
+        """Make the tab's brush larger or smaller (a hotkey), within the slider's range."""
+        radius = float(np.clip(float(tab.radius.value) * factor, tab.radius.min, tab.radius.max))
+        tab.radius.value = round(radius / tab.radius.step) * tab.radius.step
 
     def _on_rectangle(self, tab: Tab, event: Any) -> None:
         if tab.tool.value not in ("paint", "erase"):
@@ -740,6 +991,7 @@ class StudioApp:
         if on_source and (on_target is None or on_source.distance < on_target.distance):
             vertex = nearest_corner(source_mesh.vertices + offset, source_mesh.faces, on_source)
             tab.pending_source_vertex = (layer, vertex)
+            self.show_markers(tab)  # the vertex, highlighted
             tab.say(f"source vertex {vertex}: now click the target vertex it matches")
         elif on_target and tab.pending_source_vertex and tab.pending_source_vertex[0] == layer:
             target_vertex = nearest_corner(target_mesh.vertices, target_mesh.faces, on_target)
@@ -811,8 +1063,11 @@ class StudioApp:
         if tab.tool.value != "pose" or tab.pose_face is None:
             return
         self.playing.value = False
-        vertices = self.model.preview_pose(*self._pose_arguments(tab))
-        self.result_handle.vertices = vertices.astype(np.float32)
+        self.preview = self.model.preview_pose(*self._pose_arguments(tab))
+        if "preview" in self.result.nodes:
+            # Only the vertices change from one preview to the next: send those alone.
+            self.result.drawn("preview").vertices = self.preview.astype(np.float32)
+        self.result.show("preview")
         self.run_report.content = "**pose preview**\n\n" + describe_run(*self.model.last_preview)
         tab.say(f"pose: {len(self.model.pose_faces)} faces turned {tab.angle.value:.0f} degrees "
                 "(not committed)")

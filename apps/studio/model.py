@@ -58,7 +58,10 @@ from animsynth.apps.studio.layers import (
 )
 from animsynth.apps.studio.overlays import (
     OVERLAYS,
+    Legend,
     heat_labels,
+    heat_top,
+    layer_colours,
     layer_labels,
     part_labels,
     relative,
@@ -71,6 +74,7 @@ from animsynth.graph.node import CachePolicy
 from animsynth.graph.validate import graph_problems
 from animsynth.nodes.kernels.camera import Camera
 from animsynth.nodes.kernels.layering import layer_times
+from animsynth.nodes.kernels.mesh import bounding_box_diagonal, point_tree
 from animsynth.nodes.kernels.picking import rectangle_faces, stroke_faces
 from animsynth.nodes.recipes import (
     BLEND_WEIGHTS_TYPE,
@@ -91,6 +95,9 @@ TRANSIENT_PREFIX = "studio_"
 # The pose preview's nodes, by role; committing keeps all but the frame.
 POSE_ROLES = ("part", "selection", "weights", "rotations", "frame")
 EXPORT_SUFFIXES = (".glb", ".npz", ".pc2")
+# The largest brush radius, of the target's bounding box diagonal: a dab that size
+# already takes most of a creature.
+MAX_BRUSH = 0.3
 # How far from a rotation a view matrix may be (the pose node's own tolerance).
 ROTATION_TOLERANCE = 1e-6
 
@@ -132,6 +139,60 @@ def scribble_changes(params: dict[str, Any], mask: np.ndarray) -> dict[str, Any]
                               for name, param in declared.items() if params.get(name)}
     wanted["faces"] = [int(i) for i in np.flatnonzero(mask)]
     return {name: value for name, value in wanted.items() if params.get(name) != value}
+
+
+def symmetry_plane(vertices: np.ndarray) -> tuple[int, float]:
+    """The plane a mesh is most nearly the mirror image of itself across: of the three
+    planes through its bounding box's centre normal to an axis, the one across which
+    its vertices' mirror images lie nearest its vertices (on average).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+
+    Returns
+    -------
+    (axis, position): the plane is where coordinate ``axis`` (0, 1, 2) is ``position``
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    middle = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
+    tree = point_tree(vertices)
+    errors = []
+    for axis in range(3):
+        mirrored = vertices.copy()
+        mirrored[:, axis] = 2 * middle[axis] - mirrored[:, axis]
+        errors.append(float(tree.query(mirrored)[0].mean()))
+    axis = int(np.argmin(errors))
+    return axis, float(middle[axis])
+
+
+def mirrored_rays(rays: Sequence[tuple[Sequence[float], Sequence[float]]],
+                  plane: tuple[int, float]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Rays mirrored across a plane (:func:`symmetry_plane`): on a symmetric mesh each
+    meets the mirror image of the point its ray meets."""
+    axis, position = plane
+    mirrored = []
+    for origin, direction in rays:
+        origin, direction = np.array(origin, dtype=np.float64), np.array(direction, dtype=np.float64)
+        origin[axis], direction[axis] = 2 * position - origin[axis], -direction[axis]
+        mirrored.append((origin, direction))
+    return mirrored
+
+
+def brushed_faces(vertices: np.ndarray, faces: np.ndarray,
+                  rays: Sequence[tuple[Sequence[float], Sequence[float]]], radius: float,
+                  mirror: tuple[int, float] | None = None) -> np.ndarray:
+    """The faces a brush stroke covers (:func:`~animsynth.nodes.kernels.picking.stroke_faces`)
+    and, given a ``mirror`` plane, those its mirror image covers.
+
+    Returns
+    -------
+    (k,) int64 array, sorted face ids
+    """
+    covered = stroke_faces(vertices, faces, rays, radius)
+    if mirror is None:
+        return covered
+    return np.union1d(covered, stroke_faces(vertices, faces, mirrored_rays(rays, mirror), radius))
 
 
 def inside_folder(folder: Path, name: str, suffixes: Sequence[str] = (".json",)) -> Path:
@@ -329,6 +390,9 @@ class StudioModel:
         self.last_preview: tuple[RunResult, float] | None = None
         self.pose_faces = np.zeros(0, dtype=np.int64)
         self.history = History()
+        # The palette index each layer was given, gone layers included (see layer_colours).
+        self.colours: dict[str, int] = {}
+        self.symmetry: tuple[int, float] | None = None
         self._read_structure()
         self.mesh_ref = target_mesh_ref(self.graph, self.result_ref)
 
@@ -337,6 +401,7 @@ class StudioModel:
         (after a structural edit)."""
         self.result_ref = result_ref(self.graph)
         self.layers = scribble_nodes(self.graph)
+        self.colours.update(layer_colours(self.layers, self.colours))
         self.chains: dict[str, LayerChain] = {layer: layer_chain(self.graph, layer)
                                               for layer in self.layers}
 
@@ -500,18 +565,37 @@ class StudioModel:
             raise ValueError(f"no overlay {overlay!r}; the overlays are {list(OVERLAYS)}")
         n_faces = len(self.target_mesh().faces)
         if overlay == "scribbles":
-            return layer_labels(n_faces, [self.value(node) for node in self.layers])
+            return layer_labels(n_faces, [self.value(node) for node in self.layers],
+                                [self.colours[node] for node in self.layers])
         ref = {"selection": chain.selection, "weights": chain.weights, "indicator": chain.partition,
                "partitions": chain.partition}.get(overlay)
         if ref is None:
             return np.full(n_faces, -1, dtype=np.int64)
         if overlay == "selection":
-            return np.where(np.asarray(self.value(ref), dtype=bool), self.layers.index(layer), -1)
+            return np.where(np.asarray(self.value(ref), dtype=bool), self.colours[layer], -1)
         if overlay == "weights":
             return heat_labels(self.value(ref))
         partition = self.value(ref)
         return heat_labels(relative(partition.flexibility)) if overlay == "indicator" \
             else part_labels(partition.parts)
+
+    @locked
+    def legend(self, overlay: str, layer: str) -> Legend | None:
+        """What the colours of a heat map overlay (weights, indicator) stand for, as
+        :meth:`labels` draws them; None for the other overlays, or without the values.
+
+        Raises
+        ------
+        ValueError
+            an unknown layer.
+        """
+        chain = self.chain(layer)
+        if overlay == "weights" and chain.weights is not None:
+            return Legend(f"{layer}: blending weight", 0.0, 1.0)
+        if overlay == "indicator" and chain.partition is not None:
+            top = heat_top(self.value(chain.partition).flexibility)
+            return Legend(f"{layer}: target flexibility", 0.0, top, open_top=True)
+        return None
 
     @locked
     def param(self, node_id: str, name: str) -> Any:
@@ -614,22 +698,35 @@ class StudioModel:
                 before, self.value(selection), edit.result.states[node_of(selection)].warnings))
 
     def paint_stroke(self, layer: str, rays: Sequence[tuple[Sequence[float], Sequence[float]]],
-                     radius: float, erase: bool = False) -> Edit | None:
+                     radius: float, erase: bool = False, mirror: bool = False) -> Edit | None:
         """Paint (or erase) a brush stroke: a dab of ``radius`` where each ray hits the
-        target; None when every ray misses.
+        target, and with ``mirror`` the same across the target's symmetry plane
+        (:meth:`mirror_plane`); None when every ray misses.
 
         Raises
         ------
         ValueError
-            an unknown layer or a radius that is not a positive number.
+            an unknown layer, or a radius that is not a positive number at most
+            :data:`MAX_BRUSH` of the target's diagonal.
         """
         self.chain(layer)
-        if finite_number(radius, "brush radius") <= 0:
-            raise ValueError(f"brush radius must be positive, got {radius!r}")
+        largest = MAX_BRUSH * bounding_box_diagonal(self.target_mesh().vertices)
+        if not 0 < finite_number(radius, "brush radius") <= largest:
+            raise ValueError(f"brush radius must be positive and at most {largest:.3g} (of "
+                             f"the target's size), got {radius!r}")
         with self.lock:
             mesh = self.target_mesh()
-            faces = stroke_faces(mesh.vertices, mesh.faces, rays, float(radius))
+            faces = brushed_faces(mesh.vertices, mesh.faces, rays, float(radius),
+                                  self.mirror_plane() if mirror else None)
             return self.paint_faces(layer, faces, erase) if len(faces) else None
+
+    def mirror_plane(self) -> tuple[int, float]:
+        """The target's symmetry plane (:func:`symmetry_plane`), which mirrored strokes
+        are mirrored across; found once, as the studio never changes the target's mesh."""
+        with self.lock:
+            if self.symmetry is None:
+                self.symmetry = symmetry_plane(self.target_mesh().vertices)
+            return self.symmetry
 
     def paint(self, layer: str, origin: Sequence[float], direction: Sequence[float],
               radius: float, erase: bool = False) -> Edit | None:

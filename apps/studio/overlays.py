@@ -8,11 +8,13 @@ once a frame however many colours there are.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import itertools
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
-# Tab10-like colours: distinct on a grey mesh and in the order layers are listed.
+# Tab10-like colours, distinct on a grey mesh; a layer keeps one (see layer_colours).
 PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
            (140, 86, 75), (227, 119, 194), (188, 189, 34), (23, 190, 207)]
 BASE_COLOUR = (190, 190, 190)
@@ -24,14 +26,16 @@ OVERLAYS = ("scribbles", "selection", "weights", "indicator", "partitions", "non
 HEAT_OVERLAYS = ("weights", "indicator")
 
 
-def layer_labels(n_faces: int, masks: Sequence[np.ndarray]) -> np.ndarray:
-    """A layer index per face, -1 where no mask marks it; later layers win overlaps,
-    as later layers are blended over earlier ones.
+def layer_labels(n_faces: int, masks: Sequence[np.ndarray],
+                 ids: Sequence[int] | None = None) -> np.ndarray:
+    """A layer's label per face (its colour, :func:`layer_colours`), -1 where no mask
+    marks it; later layers win overlaps, as later layers are blended over earlier ones.
 
     Parameters
     ----------
     n_faces : int, m
     masks : (m,) bool arrays, one per layer, in layer order
+    ids : the label of each layer; by default its index
 
     Returns
     -------
@@ -39,8 +43,36 @@ def layer_labels(n_faces: int, masks: Sequence[np.ndarray]) -> np.ndarray:
     """
     labels = np.full(n_faces, -1, dtype=np.int64)
     for index, mask in enumerate(masks):
-        labels[np.asarray(mask, dtype=bool)] = index
+        labels[np.asarray(mask, dtype=bool)] = index if ids is None else ids[index]
     return labels
+
+
+def layer_colours(layers: Sequence[str], remembered: Mapping[str, int]) -> dict[str, int]:
+    """A palette index per layer that stays the layer's for as long as it exists.
+
+    A layer keeps the index it was given before (``remembered``, which may
+    name layers that are gone: an undone removal brings a layer back in its
+    colour); a new layer, or one whose index another layer now holds, takes
+    the smallest index no layer holds. Removing a layer so recolours no other.
+
+    Parameters
+    ----------
+    layers : the layers' names, in layer order
+    remembered : name -> palette index, from before
+
+    Returns
+    -------
+    dict from each of ``layers`` to its palette index
+    """
+    colours: dict[str, int] = {}
+    for layer in layers:
+        index = remembered.get(layer)
+        if index is not None and index not in colours.values():
+            colours[layer] = index
+    for layer in layers:
+        if layer not in colours:
+            colours[layer] = next(i for i in itertools.count() if i not in colours.values())
+    return {layer: colours[layer] for layer in layers}
 
 
 def heat_labels(values: np.ndarray, bins: int = HEAT_BINS) -> np.ndarray:
@@ -59,10 +91,18 @@ def heat_labels(values: np.ndarray, bins: int = HEAT_BINS) -> np.ndarray:
     return np.minimum((clipped * bins).astype(np.int64), bins - 1)
 
 
+def heat_top(values: np.ndarray, percentile: float = 95.0) -> float:
+    """The value a relative heat map shows red (:func:`relative`): the values'
+    ``percentile``, 0 for no values."""
+    values = np.nan_to_num(np.asarray(values, dtype=np.float64))
+    return float(np.percentile(values, percentile)) if values.size else 0.0
+
+
 def relative(values: np.ndarray, percentile: float = 95.0) -> np.ndarray:
-    """Values over their ``percentile``, clipped to 1, so that a heat map spans blue to red
-    whatever their scale: an indicator's flexibility is small on most faces and rarely
-    nears 1, and its few largest values would leave the rest blue. All zeros stay zeros.
+    """Values over their ``percentile`` (:func:`heat_top`), clipped to 1, so that a heat
+    map spans blue to red whatever their scale: an indicator's flexibility is small on
+    most faces and rarely nears 1, and its few largest values would leave the rest
+    blue. All zeros stay zeros.
 
     Parameters
     ----------
@@ -74,8 +114,29 @@ def relative(values: np.ndarray, percentile: float = 95.0) -> np.ndarray:
     (m,) float64 array in [0, 1]
     """
     values = np.nan_to_num(np.asarray(values, dtype=np.float64))
-    top = float(np.percentile(values, percentile)) if values.size else 0.0
+    top = heat_top(values, percentile)
     return np.minimum(values / top, 1.0) if top > 0 else np.zeros_like(values)
+
+
+@dataclass(frozen=True)
+class Legend:
+    """What a heat map's colours stand for: ``low`` is drawn blue, ``high`` red, and with
+    ``open_top`` every value above ``high`` red too."""
+
+    title: str
+    low: float
+    high: float
+    open_top: bool = False
+
+
+def legend_html(legend: Legend, bins: int = HEAT_BINS) -> str:
+    """A colour bar in HTML: the heat map's colours left to right, the range below."""
+    stops = ", ".join("rgb({}, {}, {})".format(*heat_colour(label, bins)) for label in range(bins))
+    top = f"{legend.high:.3g}" + (" and above" if legend.open_top else "")
+    return (f'<div style="font-size: 0.8em"><b>{legend.title}</b>'
+            f'<div style="height: 0.8em; background: linear-gradient(to right, {stops})"></div>'
+            f'<div style="display: flex; justify-content: space-between">'
+            f"<span>{legend.low:.3g}</span><span>{top}</span></div></div>")
 
 
 def part_labels(parts: np.ndarray) -> np.ndarray:
