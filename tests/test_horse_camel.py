@@ -23,9 +23,9 @@ import numpy as np
 import pytest
 
 import animsynth.nodes.steps  # noqa: F401  (registers the node types)
-from animsynth.nodes.kernels import linalg
 from animsynth.graph import load_graph
 from animsynth.nodes.formats.obj import read_obj
+from animsynth.nodes.kernels import linalg
 from animsynth.nodes.kernels.mesh import bounding_box_diagonal, face_normals
 from animsynth.runtime import Session
 
