@@ -12,13 +12,13 @@ import importlib.util
 
 import numpy as np
 import pytest
-from PIL import Image
+from PIL import Image, ImageSequence
 
 import animsynth.nodes.steps  # noqa: F401  (registers the node types)
 from animsynth.graph import Graph, In, Node, Out, register
 from animsynth.nodes import types
 from animsynth.nodes.formats import write_animation, write_mesh
-from animsynth.nodes.formats.images import write_movie, write_png
+from animsynth.nodes.formats.images import palette_indices, write_movie, write_png
 from animsynth.nodes.kernels import rendering as backend
 from animsynth.nodes.kernels.camera import frame_points, project
 from animsynth.nodes.kernels.legend import BAR_STRIP, LEGEND_STRIP, LINE
@@ -27,6 +27,7 @@ from animsynth.nodes.kernels.pictures import (
     GAP,
     GAP_COLOR,
     View,
+    animation_panels,
     animation_pictures,
     field_picture,
     filmstrip_picture,
@@ -224,6 +225,47 @@ def test_gif_has_a_frame_per_animation_frame_and_loops(tmp_path):
         assert b"RaycastingScene" in gif.info["comment"]
     every_other = animation_pictures(animation, View(80, 60), step=2)
     assert len(every_other.images) == 3
+
+
+def test_gif_frames_decode_to_the_drawn_frames_within_a_few_levels(tmp_path):
+    animation = rolling_ball(k=6)
+    rendered = animation_pictures(animation, View(160, 120))
+    write_movie(tmp_path / "ball.gif", rendered.images, animation.fps, rendered.renderer)
+    with Image.open(tmp_path / "ball.gif") as gif:
+        decoded = [np.asarray(frame.convert("RGB")) for frame in ImageSequence.Iterator(gif)]
+    error = np.abs(np.stack(decoded).astype(int) - np.stack(rendered.images)).max(axis=-1)
+    # One palette for the movie: the shading's few hundred colours lose a level or two.
+    assert error.mean() < 0.2 and np.percentile(error, 99.9) <= 4 and error.max() <= 16
+
+
+def test_a_movie_of_at_most_256_colours_is_stored_exactly(tmp_path):
+    rng = np.random.default_rng(3)
+    colours = rng.integers(0, 256, (200, 3), dtype=np.uint8)
+    frames = [colours[rng.integers(0, 200, (30, 40))] for _ in range(5)]
+    write_movie(tmp_path / "noise.gif", frames, 10, "test")
+    with Image.open(tmp_path / "noise.gif") as gif:
+        decoded = [np.asarray(frame.convert("RGB")) for frame in ImageSequence.Iterator(gif)]
+    np.testing.assert_array_equal(np.stack(decoded), np.stack(frames))
+
+
+def test_every_pixel_takes_its_nearest_palette_colour():
+    palette = np.array([[0, 0, 0], [255, 255, 255], [255, 0, 0]], dtype=np.uint8)
+    image = np.array([[[10, 10, 10], [250, 240, 245], [200, 30, 20], [120, 0, 0], [140, 0, 0]]],
+                     dtype=np.uint8)
+    (indices,) = palette_indices([image], palette)
+    np.testing.assert_array_equal(indices, [[0, 1, 2, 0, 2]])
+
+
+def test_drawing_panels_in_parallel_gives_the_bytes_of_drawing_them_one_by_one():
+    animation = rolling_ball(k=7)
+    panels = animation_panels(animation, np.arange(7), View(120, 90))
+    serial = backend.render_panels(panels, workers=1).images
+    parallel = backend.render_panels(panels, workers=3).images
+    alone = [backend.render_panel(panel) for panel in panels]  # rays not shared by the panels
+    assert not np.array_equal(serial[0], serial[-1])  # the frames differ: the test means something
+    for one, other, third in zip(serial, parallel, alone):
+        np.testing.assert_array_equal(one, other)
+        np.testing.assert_array_equal(one, third)
 
 
 def test_movie_needs_a_known_extension(tmp_path):

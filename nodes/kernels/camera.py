@@ -133,24 +133,30 @@ def frame_points(
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(points) == 0 or not np.isfinite(points).all():
         raise InvalidInput("nothing to frame: the points are empty or not finite")
-    low, high = points.min(axis=0), points.max(axis=0)
+    # Coordinate rows (3, p) throughout: numpy is many times slower on rows of three,
+    # and an animation has hundreds of thousands of points.
+    rows = np.ascontiguousarray(points.T)
+    low, high = rows.min(axis=1), rows.max(axis=1)
     if not np.any(high > low):
         raise InvalidInput("nothing to frame: all points coincide")
     eye_direction = view_direction(azimuth, elevation, up_axis)
     axes = camera_basis(eye_direction, np.zeros(3), np.eye(3)[UP_AXES.index(up_axis) + 1])
     tan_v = np.tan(np.radians(fov) / 2) * (1 - MARGIN)
     tangents = np.array([tan_v * width / height, tan_v])
+    # (3, p): right, up, back of every point about the origin. einsum, not BLAS: OpenBLAS
+    # threads a product this long, and its threads stall on a busy machine.
+    in_axes = np.einsum("ij,jp->ip", axes, rows)
     center = (low + high) / 2
     for _ in range(3):
-        local = (points - center) @ axes.T
+        local = in_axes - (axes @ center)[:, None]
         distance = _fitting_distance(local, tangents)
         # Angular extent of the points, as tangents of the view; move its middle to the axis.
-        slopes = local[:, :2] / (distance - local[:, 2:])
-        middle = (slopes.max(axis=0) + slopes.min(axis=0)) / 2
+        ahead = distance - local[2]
+        middle = np.array([(np.max(c / ahead) + np.min(c / ahead)) / 2 for c in local[:2]])
         center = center + distance * (middle @ axes[:2])
-    local = (points - center) @ axes.T
+    local = in_axes - (axes @ center)[:, None]
     distance = _fitting_distance(local, tangents)
-    depths = distance - local[:, 2]
+    depths = distance - local[2]
     return Camera(
         eye=center + distance * eye_direction,
         center=center,
@@ -168,10 +174,12 @@ def _fitting_distance(local: np.ndarray, tangents: np.ndarray) -> float:
 
     Parameters
     ----------
-    local : (p, 3) float array, points in camera axes relative to the looked-at centre
+    local : (3, p) float array, rows right, up, back of the points in camera axes
+        relative to the looked-at centre
     tangents : (2,) float array, tangents of the horizontal and vertical half angles
     """
-    return float(np.max(local[:, 2:] + np.abs(local[:, :2]) / tangents))
+    return float(max(np.max(local[2] + np.abs(local[0]) / tangents[0]),
+                     np.max(local[2] + np.abs(local[1]) / tangents[1])))
 
 
 def project(camera: Camera, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -191,7 +199,8 @@ def project(camera: Camera, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     depth : (..., ) float64 array, distance along the view axis (positive in front)
     """
     axes = camera_basis(camera.eye, camera.center, camera.up)
-    local = (np.asarray(points, dtype=np.float64) - camera.eye) @ axes.T
+    # einsum, not BLAS: OpenBLAS threads long products, and its threads stall on a busy machine.
+    local = np.einsum("...j,ij->...i", np.asarray(points, dtype=np.float64) - camera.eye, axes)
     depth = -local[..., 2]
     focal = focal_length(camera)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -257,9 +266,28 @@ def ray_directions(camera: Camera, pixels: np.ndarray) -> np.ndarray:
     [0.0, 0.0, -1.0]
     """
     pixels = np.asarray(pixels, dtype=np.float64)
+    return np.ascontiguousarray(np.moveaxis(pixel_ray_directions(camera, pixels[..., 0], pixels[..., 1]),
+                                            0, -1))
+
+
+def pixel_ray_directions(camera: Camera, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """:func:`ray_directions` coordinate by coordinate, for many rays: numpy is
+    several times faster on three long rows than on many rows of three.
+
+    Parameters
+    ----------
+    camera : Camera
+    x, y : (...) float arrays, picture positions, as :func:`project` gives
+
+    Returns
+    -------
+    (3, ...) float64 array of unit vectors, a row per coordinate
+    """
+    right, up, back = camera_basis(camera.eye, camera.center, camera.up)
     focal = focal_length(camera)
-    local = np.stack([(pixels[..., 0] - 0.5 * camera.width) / focal,
-                      (0.5 * camera.height - pixels[..., 1]) / focal,
-                      -np.ones(pixels.shape[:-1])], axis=-1)
-    directions = local @ camera_basis(camera.eye, camera.center, camera.up)
-    return directions / np.linalg.norm(directions, axis=-1, keepdims=True)
+    # The ray through (x, y) is right * (x - w/2) / f + up * (h/2 - y) / f - back.
+    across = (np.asarray(x, dtype=np.float64) - 0.5 * camera.width) / focal
+    upward = (0.5 * camera.height - np.asarray(y, dtype=np.float64)) / focal
+    directions = np.stack([right[k] * across + up[k] * upward - back[k] for k in range(3)])
+    directions /= np.sqrt(directions[0] ** 2 + directions[1] ** 2 + directions[2] ** 2)
+    return directions

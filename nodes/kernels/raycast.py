@@ -117,7 +117,9 @@ class Scene:
         o3d = open3d_module()
         positions = np.asarray(positions, dtype=np.float64)
         faces = np.asarray(faces)
-        used = positions[np.unique(faces)] if faces.size else positions[:1]
+        used = np.zeros(len(positions), dtype=bool)
+        used[faces.ravel()] = True  # a mask, not np.unique: no sort of 3m ids every frame
+        used = positions[used] if faces.size else positions[:1]
         low, high = used.min(axis=0), used.max(axis=0)
         self.centre = (low + high) / 2
         self.scale = float(np.linalg.norm(high - low)) or 1.0
@@ -134,13 +136,19 @@ class Scene:
         """Rays in the stored frame as an open3d tensor, and the directions' lengths
         (ones when the caller says they are ``unit`` already)."""
         rays = np.empty((len(directions), 6), dtype=np.float32)
-        rays[:, :3] = (np.asarray(origins, dtype=np.float64) - self.centre) / self.scale
+        origins = (np.asarray(origins, dtype=np.float64) - self.centre) / self.scale
+        # Column by column: numpy is several times slower on rows of three.
+        for k in range(3):
+            rays[:, k] = origins[..., k]
         if unit:
-            rays[:, 3:] = directions
+            for k in range(3):
+                rays[:, 3 + k] = directions[:, k]
             return open3d_module().core.Tensor.from_numpy(rays), np.ones(len(directions))
         directions = np.asarray(directions, dtype=np.float64)
         length = np.sqrt(np.einsum("pj,pj->p", directions, directions))
-        rays[:, 3:] = directions / np.where(length > 0, length, 1.0)[:, None]
+        safe = np.where(length > 0, length, 1.0)
+        for k in range(3):
+            rays[:, 3 + k] = directions[:, k] / safe
         return open3d_module().core.Tensor.from_numpy(rays), length
 
     def cast(self, origins: np.ndarray, directions: np.ndarray, unit: bool = False) -> Hits:

@@ -52,15 +52,15 @@ def headlight(normals: np.ndarray, directions: np.ndarray) -> np.ndarray:
 
     Parameters
     ----------
-    normals : (p, 3) float array, any length (interpolated normals are shorter than
-        one; zero rows are lit as seen edge-on)
-    directions : (p, 3) float array, unit view rays from the eye to the points
+    normals : (3, p) float array, a row per coordinate, any length (interpolated
+        normals are shorter than one; zero ones are lit as seen edge-on)
+    directions : (3, p) float array, unit view rays from the eye to the points
 
     Returns
     -------
     (p,) array in [AMBIENT, 1], of the inputs' float type
     """
-    n, d = normals.T, directions.T  # rows of coordinates: sums over 3 without a reduction
+    n, d = normals, directions  # rows of coordinates: sums over 3 without a reduction
     along = np.abs(n[0] * d[0] + n[1] * d[1] + n[2] * d[2])
     length = np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
     facing = np.divide(along, length, out=np.zeros_like(along), where=length > 0)
@@ -102,20 +102,29 @@ def ambient_occlusion(scene, positions: np.ndarray, normals: np.ndarray,
     -------
     (n,) float64 array in [0, 1]; 1 where nothing is near
     """
-    usable = np.flatnonzero(np.linalg.norm(normals, axis=1) > 0.5)
-    n = normals[usable]
-    # A tangent frame per vertex: any unit vector orthogonal to the normal, then their cross.
-    helper = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-    tangent = np.cross(n, helper)
-    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
-    bitangent = np.cross(n, tangent)
-    local = hemisphere_directions(rays)
-    directions = (local[None, :, 0:1] * tangent[:, None] + local[None, :, 1:2] * bitangent[:, None]
-                  + local[None, :, 2:3] * n[:, None]).reshape(-1, 3)
-    origins = np.repeat(positions[usable], rays, axis=0)
-    blocked = scene.occluded(origins, directions, 1e-3 * scene.scale, reach * scene.scale)
+    # Coordinate rows (3, v) throughout: numpy is several times slower on rows of three.
+    normals = np.asarray(normals, dtype=np.float64)
+    nx, ny, nz = normals.T
+    usable = np.flatnonzero(nx * nx + ny * ny + nz * nz > 0.25)
+    n = np.stack([nx[usable], ny[usable], nz[usable]])
+    # A tangent frame per vertex: the normal crossed with x (or with y, for normals near
+    # x), normalized, then the normal crossed with that.
+    near_x = np.abs(n[0]) >= 0.9
+    zero = np.zeros(len(usable))
+    tangent = np.stack([np.where(near_x, -n[2], zero), np.where(near_x, zero, n[2]),
+                        np.where(near_x, n[0], -n[1])])
+    tangent /= np.sqrt(tangent[0] ** 2 + tangent[1] ** 2 + tangent[2] ** 2)
+    bitangent = np.stack([n[1] * tangent[2] - n[2] * tangent[1], n[2] * tangent[0] - n[0] * tangent[2],
+                          n[0] * tangent[1] - n[1] * tangent[0]])
+    local = hemisphere_directions(rays)  # (rays, 3)
+    # Ray by ray, then vertex by vertex: (3, rays, v).
+    directions = (local[:, 0, None] * tangent[:, None] + local[:, 1, None] * bitangent[:, None]
+                  + local[:, 2, None] * n[:, None])
+    origins = np.tile(np.asarray(positions, dtype=np.float64)[usable], (rays, 1))
+    blocked = scene.occluded(origins, directions.reshape(3, -1).T, 1e-3 * scene.scale,
+                             reach * scene.scale).reshape(rays, len(usable))
     seen = np.ones(len(positions))
-    seen[usable] = 1 - blocked.reshape(-1, rays).mean(axis=1)
+    seen[usable] = 1 - sum(row.astype(np.float64) for row in blocked) / rays
     return seen
 
 
