@@ -213,6 +213,7 @@ class LeastSquaresMesh:
         self.normal_matrix = (self.laplacian.T @ self.laplacian).tocsc()
         # Rows and columns of L are non-empty for exactly the vertices of usable faces.
         self.connected = np.diff(self.laplacian.indptr) > 0
+        self.parts = connected_components(self.laplacian, directed=False)[1]
         self._solver: SPDSolver | None = None
 
     def solve(
@@ -237,7 +238,7 @@ class LeastSquaresMesh:
         weight = np.broadcast_to(np.asarray(weight, dtype=np.float64), (len(constrained),))
         pull = np.bincount(constrained, weights=weight, minlength=n)
         isolated = ~self.connected & (pull == 0)
-        _reject_unconstrained_parts(self.laplacian, self.connected, pull > 0)
+        _reject_unconstrained_parts(self.parts, self.connected, pull > 0)
 
         matrix = self.normal_matrix + sp.diags(pull + isolated)
         if self._solver is None:
@@ -250,11 +251,8 @@ class LeastSquaresMesh:
         return self._solver.solve(rhs) * self.unit
 
 
-def _reject_unconstrained_parts(
-    laplacian: sp.csr_matrix, connected: np.ndarray, held: np.ndarray
-) -> None:
-    n_parts, part = connected_components(laplacian, directed=False)
-    held_parts = np.bincount(part[held], minlength=n_parts) > 0
+def _reject_unconstrained_parts(part: np.ndarray, connected: np.ndarray, held: np.ndarray) -> None:
+    held_parts = np.bincount(part[held], minlength=part.max() + 1) > 0
     loose = connected & ~held_parts[part]
     if loose.any():
         first = int(np.flatnonzero(loose)[0])
