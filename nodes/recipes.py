@@ -35,7 +35,7 @@ from animsynth.nodes.kernels.layering import (
     layer_mode,
     wrap_of,
 )
-from animsynth.nodes.kernels.pose import posed_gradients
+from animsynth.nodes.kernels.pose import posed_gradients, posed_moved_faces
 from animsynth.nodes.kernels.transfer import frame_solver
 from animsynth.nodes.steps.correspondence import Correspondence, MapGradients
 from animsynth.nodes.steps.creatures import CreatureMarkersNode, CreatureNode
@@ -239,7 +239,8 @@ class FramePreview:
             n_frames = params["frames"] or max(n_frames, layer_length(
                 layer.n_frames, recipe.start, recipe.speed, recipe.wrap, recipe.fade))
         frame = min(max(int(frame), 0), n_frames - 1)
-        gradients = laid_frames(base, recipes, frame, frame + 1).matrices
+        laid = laid_frames(base, recipes, frame, frame + 1)
+        gradients, moved = laid.matrices, laid.moved
         inputs = dict(self.transfer.inputs)
         refs = inputs.get("weights", [])
         weights = [value(ref) for ref in (refs if isinstance(refs, list) else [refs])]
@@ -247,10 +248,11 @@ class FramePreview:
                     for port in ("base", "source", "correspondence", "rotations")}
         if optional["rotations"] is not None:
             gradients = posed_gradients(gradients, optional["rotations"])
+            moved = posed_moved_faces(moved, optional["rotations"])
         solve = frame_solver(value(inputs["system"]), n_frames, optional["base"], weights,
                              optional["source"], optional["correspondence"],
                              bool(self.transfer.params.get("root_motion", False)))
-        return solve(gradients, np.array([frame]))[0]
+        return solve(gradients, np.array([frame]), moved)[0]
 
 
 def frame_preview(graph: Graph, result: str) -> FramePreview | None:

@@ -5,7 +5,7 @@ import pytest
 
 from animsynth.nodes.kernels.errors import InvalidInput
 from animsynth.nodes.kernels.gradients import PolarGradients
-from animsynth.nodes.kernels.layering import blend_gradients, compound_gradients
+from animsynth.nodes.kernels.layering import apply_layer, blend_gradients, compound_gradients
 from animsynth.nodes.kernels.rotations import axis_angle_quaternions, matrices_from_quaternions
 
 Z = np.array([0.0, 0.0, 1.0])
@@ -129,3 +129,38 @@ def test_layers_over_the_broadcast_rest_pose_match_an_explicit_identity_base():
         np.testing.assert_allclose(fast.matrices, plain.matrices, atol=1e-14)
         # C order: the transfer and the hashing read the result flat without a copy.
         assert fast.matrices.flags.c_contiguous
+
+
+def test_layers_over_the_rest_pose_record_the_faces_they_move():
+    layer = random_polar(3, 6, seed=9)
+    weights = np.array([0.0, 1.0, 0.5, 0.0, 1.0, 0.75])
+    rest = PolarGradients.identity(3, 6)
+    for combine in (blend_gradients, compound_gradients):
+        laid = combine(rest, layer, weights)
+        np.testing.assert_array_equal(laid.moved, [1, 2, 4, 5])
+        np.testing.assert_array_equal(laid.matrices[:, [0, 3]], np.broadcast_to(np.eye(3),
+                                                                                (3, 2, 3, 3)))
+        # A layer over that adds its faces; over gradients of unknown faces nothing is known.
+        again = combine(laid, random_polar(3, 6, seed=3), np.array([0.5, 0, 0, 0, 0, 0]))
+        np.testing.assert_array_equal(again.moved, [0, 1, 2, 4, 5])
+        assert combine(random_polar(3, 6, seed=4), layer, weights).moved is None
+
+
+@pytest.mark.parametrize("timing", [{"start": 2, "fade": 2}, {"wrap": "loop", "n_frames": 7},
+                                    {"speed": 0.5}])
+def test_faces_outside_the_moved_ones_rest_in_every_frame_whatever_the_timing(timing):
+    layer = random_polar(4, 8, seed=5)
+    weights = np.array([0.0, 0.3, 1.0, 0.0, 0.0, 0.6, 0.0, 1.0])
+    laid = apply_layer(None, layer, weights, "blend", **timing)
+    np.testing.assert_array_equal(laid.moved, [1, 2, 5, 7])
+    still = np.setdiff1d(np.arange(8), laid.moved)
+    np.testing.assert_array_equal(laid.matrices[:, still],
+                                  np.broadcast_to(np.eye(3), (laid.n_frames, len(still), 3, 3)))
+    over = apply_layer(laid, random_polar(3, 8, seed=6), np.eye(8)[0], "compound", start=1)
+    np.testing.assert_array_equal(over.moved, [0, 1, 2, 5, 7])
+
+
+@pytest.mark.parametrize("moved", [[2, 1], [0, 0], [-1], [6]])
+def test_moved_faces_must_be_sorted_distinct_face_ids(moved):
+    with pytest.raises(InvalidInput, match="moved faces"):
+        PolarGradients(np.zeros((1, 6, 3, 3)), moved=np.array(moved))

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from animsynth.nodes.kernels import parallel
-from animsynth.nodes.kernels.parallel import forked_map
+from animsynth.nodes.kernels.parallel import forked_map, threaded_blocks
 
 pytestmark = pytest.mark.skipif(not parallel.can_fork(), reason="forked_map forks on Linux only")
 
@@ -114,3 +114,20 @@ def test_when_no_process_can_be_forked_the_parent_does_all(monkeypatch):
     out = forked_map(squares_and_pids, 5, (2,), np.int64, workers=4)
     np.testing.assert_array_equal(out[:, 0], np.arange(5) ** 2)
     assert set(out[:, 1].tolist()) == {os.getpid()}
+
+
+def test_threaded_blocks_cover_every_item_once_and_raise_a_block_s_error():
+    written = np.zeros(103, dtype=np.int64)
+
+    def count(block: slice) -> None:
+        written[block] += 1
+
+    threaded_blocks(count, 103, 10)
+    np.testing.assert_array_equal(written, 1)
+
+    def fail(block: slice) -> None:
+        if block.start == 50:
+            raise ValueError("block 50")
+
+    with pytest.raises(ValueError, match="block 50"):
+        threaded_blocks(fail, 103, 10)

@@ -321,3 +321,42 @@ def test_results_do_not_depend_on_units(tmp_path, tube):
     assert abs(a - b).max() < 1e-5
     np.testing.assert_allclose(millimetres["result"].frames, 1000 * metres["result"].frames,
                                rtol=1e-6, atol=1e-6 * 1000 * bounding_box_diagonal(target.vertices))
+
+
+@pytest.mark.parametrize("layered", [True, False], ids=["two timed layers", "pose edit"])
+def test_transfers_from_the_moved_faces_alone_equal_whole_transfers(tmp_path, tube, monkeypatch,
+                                                                    layered):
+    """The transfer node sums its right-hand sides over the faces its gradients record as
+    moved (every face here, by a share of 1); the frames are those of the whole sum."""
+    from animsynth.nodes.kernels import transfer
+
+    if layered:
+        timing = {"second": {"start": 2, "speed": 0.5, "fade": 2}}
+        graph, result_node = layered_graph(tmp_path, tube, **timing), "result"
+    else:
+        write_animation(tmp_path / "bend.npz", tube.animation)
+        graph = Graph(tmp_path)
+        bend = graph.add("bend", "load_animation", path="bend.npz")
+        mesh = bend["mesh"]
+        scribble = graph.add("scribble", "scribble", mesh=mesh,
+                             faces=np.flatnonzero(tube.right).tolist()[:40])
+        weights = graph.add("weights", "geodesic_weights", mesh=mesh, scribble=scribble,
+                            distance=0.1)
+        rest = graph.add("rest", "blend", layer=graph.add("grads", "gradients", animation=bend),
+                         weights=weights, frames=3)
+        pose = graph.add("pose", "pose", weights=weights, axis=[0, 0, 1], angle=30.0)
+        solver = graph.add("solver", "transfer_system", mesh=mesh)
+        graph.add("posed", "transfer", system=solver, gradients=rest, rotations=pose)
+        result_node = "posed"
+    sums = []
+    original = transfer._Factored._gradient_sides
+    monkeypatch.setattr(transfer._Factored, "_gradient_sides",
+                        lambda self, g, moved: sums.append(moved) or original(self, g, moved))
+    frames = {}
+    for share in (1.0, -1.0):  # from the moved faces always, and never
+        monkeypatch.setattr(transfer, "_MOVED_SHARE", share)
+        frames[share] = Session(graph.copy(), cache_dir=False).run()[result_node].frames
+    assert sums and all(moved is not None for moved in sums)
+    diagonal = bounding_box_diagonal(tube.animation.reference.vertices)
+    np.testing.assert_allclose(frames[1.0], frames[-1.0], rtol=0, atol=1e-12 * diagonal)
+    assert np.abs(frames[1.0] - tube.animation.reference.vertices).max() > 0.01 * diagonal

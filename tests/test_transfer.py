@@ -254,3 +254,24 @@ def test_layer_weights_without_a_base_keep_the_untouched_faces_at_rest():
     np.testing.assert_array_equal(solved[:, kept], np.broadcast_to(
         mesh.vertices[kept], solved[:, kept].shape))
     assert np.abs(solved - mesh.vertices).max() > 1e-3  # the touched faces moved
+
+
+def test_a_solve_from_the_moved_faces_alone_equals_the_whole_solve():
+    tube, frames, solver, gradients = tube_problem()
+    moved = np.flatnonzero(tube.right)[::3]  # a sixth of the faces
+    rest_elsewhere = np.broadcast_to(np.eye(3), gradients.shape).copy()
+    rest_elsewhere[:, moved] = gradients[:, moved]
+    diagonal = bounding_box_diagonal(frames[0])
+    whole = solver.solve(rest_elsewhere)
+    assert np.abs(whole - tube.animation.reference.vertices).max() > 1e-3 * diagonal
+    np.testing.assert_allclose(solver.solve(rest_elsewhere, moved=moved), whole,
+                               rtol=0, atol=1e-12 * diagonal)
+    kept = ~(tube.right | tube.band)
+    np.testing.assert_allclose(solver.solve_region(rest_elsewhere, frames, kept, moved),
+                               solver.solve_region(rest_elsewhere, frames, kept),
+                               rtol=0, atol=1e-12 * diagonal)
+    rest_elsewhere[1, moved[3], 0, 0] = np.nan
+    with pytest.raises(InvalidInput, match="NaN"):
+        solver.solve(rest_elsewhere, moved=moved)
+    with pytest.raises(InvalidInput, match="moved faces"):
+        solver.solve(gradients, moved=np.array([solver.n_faces]))

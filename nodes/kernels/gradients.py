@@ -118,6 +118,12 @@ class PolarGradients:
     rotations : (k, m, 4) float64 array of unit quaternions w-x-y-z (R), or None
         when not decomposed (then :meth:`polar_at` decomposes the faces it is
         asked for)
+    moved : (j,) int64 array, sorted, or None
+        faces whose gradient may differ from the identity in some frame;
+        every other face holds the identity in every frame. A layer scribbled
+        on part of a target leaves most of it at rest (82% of the Elephant's
+        faces in the bench's scribble), and the transfer skips those faces'
+        share of its right-hand sides. None: any face may move.
 
     Only D and R are stored: S = R^T D costs one small product where it is
     needed (the faces being interpolated), and leaving it out saves 40% of
@@ -128,6 +134,7 @@ class PolarGradients:
 
     matrices: np.ndarray
     rotations: np.ndarray | None = None
+    moved: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "matrices", np.asarray(self.matrices, dtype=np.float64))
@@ -141,6 +148,13 @@ class PolarGradients:
                 f"polar gradients have shapes matrices {self.matrices.shape}, rotations "
                 f"{rotations}; expected (k, m, 3, 3) and (k, m, 4)"
             )
+        if self.moved is not None:
+            moved = np.asarray(self.moved, dtype=np.int64)
+            if moved.ndim != 1 or (len(moved) and (moved[0] < 0 or moved[-1] >= k_m[1]
+                                                   or np.any(np.diff(moved) <= 0))):
+                raise InvalidInput(f"polar gradients: moved faces must be sorted, distinct "
+                                   f"face ids below {k_m[1]}")
+            object.__setattr__(self, "moved", moved)
 
     @classmethod
     def from_matrices(cls, matrices: np.ndarray) -> PolarGradients:
@@ -152,7 +166,7 @@ class PolarGradients:
         """The rest pose: identity gradients, as read-only broadcast views (no memory)."""
         eye = np.broadcast_to(np.eye(3), (n_frames, n_faces, 3, 3))
         unit = np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0]), (n_frames, n_faces, 4))
-        return cls(eye, unit)
+        return cls(eye, unit, np.empty(0, dtype=np.int64))
 
     @property
     def n_frames(self) -> int:
@@ -204,9 +218,10 @@ class PolarGradients:
     def take_faces(self, indices: np.ndarray) -> PolarGradients:
         """The faces at ``indices`` ((j,) int array), in that order, every frame."""
         rotations = None if self.rotations is None else self.rotations[:, indices]
-        return PolarGradients(self.matrices[:, indices], rotations)
+        moved = None if self.moved is None else np.flatnonzero(np.isin(indices, self.moved))
+        return PolarGradients(self.matrices[:, indices], rotations, moved)
 
     def take_frames(self, indices: np.ndarray) -> PolarGradients:
         """The frames at ``indices`` ((j,) int array), e.g. a layer's time mapping."""
         rotations = None if self.rotations is None else self.rotations[indices]
-        return PolarGradients(self.matrices[indices], rotations)
+        return PolarGradients(self.matrices[indices], rotations, self.moved)

@@ -39,6 +39,7 @@ import numpy as np
 
 from animsynth.nodes.kernels.errors import InvalidInput
 from animsynth.nodes.kernels.gradients import PolarGradients
+from animsynth.nodes.kernels.parallel import threaded_blocks
 from animsynth.nodes.kernels.rotations import matrices_from_quaternions, slerp
 
 
@@ -81,13 +82,19 @@ def interpolated_from_rest(rotations: np.ndarray, matrices: np.ndarray, t: np.nd
     True
     """
     out = np.empty(matrices.shape)
-    # In blocks of about 12,000 matrices: the dozen temporaries of a block stay in the
-    # processor's cache, 2x faster than one pass over everything.
-    step = max(1, _BLOCK_MATRICES // max(len(rotations), 1))
-    for first in range(0, matrices.shape[1], step):
-        block = slice(first, first + step)
+
+    def interpolate(block: slice) -> None:
         out[:, block] = _from_rest(rotations[:, block], matrices[:, block], t[block])
+
+    threaded_blocks(interpolate, matrices.shape[1], _block_faces(len(rotations)))
     return out
+
+
+def _block_faces(n_frames: int) -> int:
+    """Faces per block of an interpolation: about 12,000 matrices, so that the dozen
+    temporaries of a block stay in the processor's cache (2x faster than one pass
+    over everything)."""
+    return max(1, _BLOCK_MATRICES // max(n_frames, 1))
 
 
 def _from_rest(rotations: np.ndarray, matrices: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -111,6 +118,8 @@ def _from_rest(rotations: np.ndarray, matrices: np.ndarray, t: np.ndarray) -> np
 # taken as linear in the quaternion's vector part.
 _TINY_HALF_ANGLE = 1e-9
 _BLOCK_MATRICES = 12_288
+# Frames per block when a base's matrices are copied.
+_COPIED_FRAMES = 4
 
 
 def _output_matrices(base: PolarGradients) -> np.ndarray:
@@ -119,9 +128,16 @@ def _output_matrices(base: PolarGradients) -> np.ndarray:
     The order is asked for because the base may be the rest pose's broadcast
     identity, whose plain copy keeps a layout that is not C-contiguous; such
     an array is copied again by everything that reads it flat (hashing, the
-    transfer), 0.3 s a scribble change at Elephant size.
+    transfer), 0.3 s a scribble change at Elephant size. Frames are copied on
+    every core: at Elephant size (290 MB) 0.048 s against 0.072 s on one.
     """
-    return np.array(base.matrices, order="C")
+    out = np.empty(base.matrices.shape)
+
+    def copy(frames: slice) -> None:
+        out[frames] = base.matrices[frames]
+
+    threaded_blocks(copy, base.n_frames, _COPIED_FRAMES)
+    return out
 
 
 def _check_weights(weights: np.ndarray, n_faces: int) -> np.ndarray:
@@ -177,11 +193,16 @@ def blend_gradients(
     matrices = _output_matrices(base)
     matrices[:, full] = layer.matrices[:, full]
     if len(mixed) and base.is_rest_pose():
-        matrices[:, mixed] = interpolated_from_rest(*_layer_polar(layer, mixed), weights[mixed])
+        def interpolate(block: slice) -> None:
+            # Gathered, interpolated and stored a block at a time, in cache.
+            faces = mixed[block]
+            matrices[:, faces] = _from_rest(*_layer_polar(layer, faces), weights[faces])
+
+        threaded_blocks(interpolate, len(mixed), _block_faces(base.n_frames))
     elif len(mixed):
         matrices[:, mixed] = _interpolated(*base.polar_at(mixed), *layer.polar_at(mixed),
                                            weights[mixed])
-    return PolarGradients(matrices)
+    return PolarGradients(matrices, moved=_moved_faces(base, weights))
 
 
 def compound_gradients(
@@ -220,7 +241,15 @@ def compound_gradients(
     if len(mixed):
         weighted = interpolated_from_rest(*_layer_polar(layer, mixed), weights[mixed])
         matrices[:, mixed] = base.matrices[:, mixed] @ weighted
-    return PolarGradients(matrices)
+    return PolarGradients(matrices, moved=_moved_faces(base, weights))
+
+
+def _moved_faces(base: PolarGradients, weights: np.ndarray) -> np.ndarray | None:
+    """The faces of a layer laid over ``base`` that may not be at rest: the base's
+    moved faces and every face of nonzero weight; None where the base's are unknown."""
+    if base.moved is None:
+        return None
+    return np.union1d(base.moved, np.flatnonzero(weights > 0))
 
 
 def _layer_polar(layer: PolarGradients, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -394,7 +423,8 @@ def retimed(gradients: PolarGradients, lower: np.ndarray, upper: np.ndarray,
         matrices[j] = blend_gradients(gradients.take_frames(lower[j:j + 1]),
                                       gradients.take_frames(upper[j:j + 1]),
                                       fraction[j] * everywhere).matrices[0]
-    return PolarGradients(matrices)
+    # Frames interpolated between two of the same faces' frames rest where both do.
+    return PolarGradients(matrices, moved=gradients.moved)
 
 
 def held_frames(gradients: PolarGradients, n_frames: int) -> PolarGradients:
@@ -506,7 +536,9 @@ def played(gradients: PolarGradients, first: int, end: int, warn: Warn | None = 
     if first >= k:
         return computed
     stored = gradients.take_frames(np.arange(first, k))
-    return PolarGradients(np.concatenate([stored.matrices, computed.matrices]))
+    moved = (None if stored.moved is None or computed.moved is None
+             else np.union1d(stored.moved, computed.moved))
+    return PolarGradients(np.concatenate([stored.matrices, computed.matrices]), moved=moved)
 
 
 def _frames(gradients: PolarGradients, indices: np.ndarray) -> PolarGradients:
@@ -516,7 +548,8 @@ def _frames(gradients: PolarGradients, indices: np.ndarray) -> PolarGradients:
     return PolarGradients(
         np.broadcast_to(gradients.matrices[:1], (len(indices),) + gradients.matrices.shape[1:]),
         None if gradients.rotations is None else
-        np.broadcast_to(gradients.rotations[:1], (len(indices),) + gradients.rotations.shape[1:]))
+        np.broadcast_to(gradients.rotations[:1], (len(indices),) + gradients.rotations.shape[1:]),
+        gradients.moved)
 
 
 def _laid_frames(recipe: LayerRecipe, first: int, end: int, warn: Warn | None,
@@ -553,7 +586,7 @@ def _laid_frames(recipe: LayerRecipe, first: int, end: int, warn: Warn | None,
         matrices[j] = combine(_frames(base, np.array([j])),
                               retimed(layer, lower[one], upper[one], fraction[one]),
                               shown[j] * weights).matrices[0]
-    return PolarGradients(matrices)
+    return PolarGradients(matrices, moved=_moved_faces(base, weights))
 
 
 def _plays_on(recipe: LayerRecipe, n_frames: int) -> bool:
@@ -629,7 +662,7 @@ def apply_layer(base: PolarGradients | None, layer: PolarGradients, weights: np.
     laid = _laid_frames(recipe, 0, n_frames, warn, "this layer")
     if not _plays_on(recipe, n_frames):
         return laid
-    return LayeredGradients(laid.matrices, laid.rotations, recipe)
+    return LayeredGradients(laid.matrices, laid.rotations, laid.moved, recipe=recipe)
 
 
 def laid_frames(base: PolarGradients | None, layers: Sequence[LayerRecipe], first: int,
@@ -659,7 +692,7 @@ def laid_frames(base: PolarGradients | None, layers: Sequence[LayerRecipe], firs
     for layer in layers:
         recipe = replace(layer, base=below)
         n_faces = layer.layer.n_faces
-        below = LayeredGradients(np.empty((0, n_faces, 3, 3)), None, recipe)
+        below = LayeredGradients(np.empty((0, n_faces, 3, 3)), recipe=recipe)
     return _laid_frames(recipe, first, end, None, "this layer")
 
 

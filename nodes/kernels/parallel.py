@@ -1,4 +1,10 @@
-"""Work shared out over forked processes: a movie's frames drawn on every core.
+"""Work shared out over the cores: forked processes for a movie's frames, threads for
+numpy's and scipy's array work.
+
+:func:`threaded_blocks` runs blocks of array work on a few threads. numpy's
+loops and scipy's sparse products release the GIL, so two blocks of a
+blend or two frames' right-hand sides run at once; the Python between
+their calls is small against them.
 
 open3d's ``RaycastingScene.cast_rays`` holds the GIL (its Python binding
 releases nothing) and casts on one thread, so threads cannot draw two frames
@@ -25,6 +31,7 @@ import signal
 import sys
 import warnings
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -35,6 +42,29 @@ def available_cores() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux
         return os.cpu_count() or 1
+
+
+def threaded_blocks(work: Callable[[slice], None], count: int, step: int) -> None:
+    """``work(block)`` for consecutive slices of ``step`` items covering range(count),
+    on one thread per core.
+
+    ``work`` must write its results itself, each block to places no other
+    block touches; an error in any block is raised here, after all have ended.
+
+    Parameters
+    ----------
+    work : callable(slice) -> None
+    count : int, items
+    step : int, items per block, at least 1
+    """
+    blocks = [slice(first, first + step) for first in range(0, count, max(step, 1))]
+    if len(blocks) <= 1 or available_cores() == 1:
+        for block in blocks:
+            work(block)
+        return
+    with ThreadPoolExecutor(min(available_cores(), len(blocks))) as pool:
+        for future in [pool.submit(work, block) for block in blocks]:
+            future.result()
 
 
 def can_fork() -> bool:

@@ -119,11 +119,23 @@ def posed_gradients(gradients: np.ndarray, rotations: np.ndarray) -> np.ndarray:
             f"({gradients.shape[-3]}, 4) to match the gradients' faces"
         )
     # Only faces that turn are multiplied; a pose edit turns a part, not the mesh.
-    turned = np.flatnonzero(np.any(rotations != (1.0, 0.0, 0.0, 0.0), axis=1))
+    turned = turned_faces(rotations)
     posed = gradients.copy()
     posed[..., turned, :, :] = gradients[..., turned, :, :] @ matrices_from_quaternions(
         rotations[turned])
     return posed
+
+
+def turned_faces(rotations: np.ndarray) -> np.ndarray:
+    """The faces a pose edit turns: (m, 4) quaternions -> (t,) sorted int ids of those
+    that are not the identity."""
+    return np.flatnonzero(np.any(np.asarray(rotations) != (1.0, 0.0, 0.0, 0.0), axis=1))
+
+
+def posed_moved_faces(moved: np.ndarray | None, rotations: np.ndarray) -> np.ndarray | None:
+    """The faces of :func:`posed_gradients` not at rest: those of the gradients
+    (``moved``, (p,) sorted int or None for any) and those the pose turns."""
+    return None if moved is None else np.union1d(moved, turned_faces(rotations))
 
 
 def solve_posed_frame(

@@ -72,6 +72,7 @@ from animsynth.nodes.kernels.mesh import (
     face_areas,
     vertex_components,
 )
+from animsynth.nodes.kernels.parallel import threaded_blocks
 
 # Distances to a component's centroid that agree to this many digits, relative
 # to the component's size, count as ties when choosing default anchors.
@@ -82,6 +83,9 @@ _TIE_DIGITS = 9
 _REGIONS_KEPT = 4
 # Right-hand sides per solve when the response to each anchor is computed.
 _ANCHOR_BATCH = 64
+# Up to this share of moved faces, right-hand sides are summed over the moved faces
+# alone; beyond it the whole product is as fast.
+_MOVED_SHARE = 0.5
 
 
 def gradient_operator(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
@@ -267,8 +271,10 @@ class _Factored:
 
     def __init__(self, laplacian: sp.csr_matrix, weighted_transpose: sp.csr_matrix,
                  free: np.ndarray, fixed: np.ndarray, n_faces: int) -> None:
-        self.free, self.fixed = free, fixed
+        self.free, self.fixed, self.n_faces = free, fixed, n_faces
         self.rhs_operator = _frame_layout(weighted_transpose[free], n_faces)
+        self._by_column: sp.csc_matrix | None = None
+        self._rest_rhs: np.ndarray | None = None
         rows = laplacian[free]
         self.coupling = rows[:, fixed].tocsr()
         system = rows[:, free].tocsc()
@@ -276,20 +282,69 @@ class _Factored:
                                       system.indices.astype(np.int32), system.data,
                                       MatrixType.CSC)
 
-    def solve(self, gradients: np.ndarray, fixed_positions: np.ndarray) -> np.ndarray:
-        """Free vertices of every frame: (k, m, 3, 3) and (k, c, 3) -> (k, f, 3)."""
+    def solve(self, gradients: np.ndarray, fixed_positions: np.ndarray,
+              moved: np.ndarray | None = None) -> np.ndarray:
+        """Free vertices of every frame: (k, m, 3, 3) and (k, c, 3) -> (k, f, 3).
+
+        ``moved`` ((p,) int array, optional) lists the faces whose gradients
+        may differ from the identity; the others must hold the identity.
+        """
         # Column 3 j + c of the right-hand sides is coordinate c of frame j, so
-        # that all frames are one batch for the factor. The operator reads a
-        # frame's matrices as they are stored, so no frame is copied.
+        # that all frames are one batch for the factor.
         k, free, c = len(gradients), len(self.free), len(self.fixed)
-        rhs = np.empty((free, k, 3))
-        for j, frame in enumerate(gradients):
-            rhs[:, j] = (self.rhs_operator @ frame.reshape(-1)).reshape(free, 3)
+        rhs = self._gradient_sides(gradients, moved)
         held = fixed_positions.transpose(1, 0, 2).reshape(c, 3 * k)
         rhs = rhs.reshape(free, 3 * k) - self.coupling @ held
         solution = np.zeros_like(rhs)
         self.factor.solve(rhs, solution)
         return solution.reshape(free, k, 3).transpose(1, 0, 2)
+
+    def _gradient_sides(self, gradients: np.ndarray, moved: np.ndarray | None) -> np.ndarray:
+        """G^T W M^T of every frame, (k, m, 3, 3) -> (f, k, 3), frames shared over threads
+        (sparse products release the GIL).
+
+        With few moved faces the sum runs over them alone, plus the rest pose's
+        share of the others (the identity's, the same in every frame); the
+        operator reads a frame's matrices as they are stored, so no whole
+        frame is copied. Each frame is checked for NaN and Inf as it is read.
+
+        Raises
+        ------
+        InvalidInput
+            gradients with NaN or Inf.
+        """
+        k, free = len(gradients), len(self.free)
+        rhs = np.empty((free, k, 3))
+        if moved is None or len(moved) > _MOVED_SHARE * self.n_faces:
+            operator, rest, faces = self.rhs_operator, 0.0, slice(None)
+        else:
+            columns = (9 * moved[:, None] + np.arange(9)).ravel()
+            operator = self._columns()[:, columns].tocsr()
+            rest = self._rest() - (operator @ np.tile(np.eye(3).ravel(), len(moved))).reshape(free, 3)
+            faces = moved
+
+        def sides(block: slice) -> None:
+            for j in range(k)[block]:
+                frame = gradients[j, faces].reshape(-1)
+                if not np.isfinite(frame).all():
+                    raise InvalidInput("transfer: gradients contain NaN or Inf")
+                rhs[:, j] = (operator @ frame).reshape(free, 3) + rest
+
+        threaded_blocks(sides, k, 1)
+        return rhs
+
+    def _columns(self) -> sp.csc_matrix:
+        """The right-hand side operator by columns, to pick the moved faces' (made once)."""
+        if self._by_column is None:
+            self._by_column = self.rhs_operator.tocsc()
+        return self._by_column
+
+    def _rest(self) -> np.ndarray:
+        """(f, 3): G^T W of the identity on every face, the rest pose's right-hand side."""
+        if self._rest_rhs is None:
+            eye = np.broadcast_to(np.eye(3), (self.n_faces, 3, 3)).reshape(-1)
+            self._rest_rhs = (self.rhs_operator @ eye).reshape(len(self.free), 3)
+        return self._rest_rhs
 
 
 class DeformationTransfer:
@@ -368,19 +423,25 @@ class DeformationTransfer:
         self.factorizations += 1
         return _Factored(self._laplacian, self._weighted_transpose, free, fixed, self.n_faces)
 
-    def _checked_gradients(self, gradients: np.ndarray) -> np.ndarray:
+    def _checked_gradients(self, gradients: np.ndarray,
+                           moved: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+        """The gradients as float64 and the moved faces as ids (or None), their shapes
+        checked (their values are, as they are read: :meth:`_Factored.solve`)."""
         gradients = np.asarray(gradients, dtype=np.float64)
         if gradients.ndim != 4 or gradients.shape[1:] != (self.n_faces, 3, 3):
             raise InvalidInput(
                 f"transfer gradients have shape {gradients.shape}, expected "
                 f"(k, {self.n_faces}, 3, 3) for the factored target"
             )
-        if not np.isfinite(gradients).all():
-            raise InvalidInput("transfer: gradients contain NaN or Inf")
-        return gradients
+        if moved is not None:
+            moved = np.asarray(moved, dtype=np.int64)
+            if moved.ndim != 1 or np.any((moved < 0) | (moved >= self.n_faces)):
+                raise InvalidInput(f"transfer: moved faces must be face ids below {self.n_faces}")
+        return gradients, moved
 
     def solve(
-        self, gradients: np.ndarray, anchor_positions: np.ndarray | None = None
+        self, gradients: np.ndarray, anchor_positions: np.ndarray | None = None,
+        moved: np.ndarray | None = None,
     ) -> np.ndarray:
         """Vertex positions whose gradients best match ``gradients`` (Eq. 6).
 
@@ -390,6 +451,11 @@ class DeformationTransfer:
         anchor_positions : (k, a, 3) or (a, 3) float array, optional
             where the anchors go in each frame (one (a, 3) array for all
             frames); default their reference positions.
+        moved : (p,) int array, optional
+            the faces whose gradients may differ from the identity (as
+            :class:`~animsynth.nodes.kernels.gradients.PolarGradients` records
+            them); every other face must hold the identity. Saves the others'
+            share of the right-hand sides; default every face.
 
         Returns
         -------
@@ -400,7 +466,7 @@ class DeformationTransfer:
         InvalidInput
             shapes that do not match the factored mesh, or non-finite values.
         """
-        gradients = self._checked_gradients(gradients)
+        gradients, moved = self._checked_gradients(gradients, moved)
         k = len(gradients)
         if anchor_positions is None:
             anchor_positions = self.reference[self.anchors]
@@ -410,12 +476,12 @@ class DeformationTransfer:
         if not np.isfinite(anchor_positions).all():
             raise InvalidInput("transfer: anchor positions contain NaN or Inf")
         frames = np.broadcast_to(self.reference, (k,) + self.reference.shape).copy()
-        frames[:, self._system.free] = self._system.solve(gradients, anchor_positions)
+        frames[:, self._system.free] = self._system.solve(gradients, anchor_positions, moved)
         frames[:, self.anchors] = anchor_positions
         return frames
 
     def solve_region(self, gradients: np.ndarray, base: np.ndarray,
-                     kept_faces: np.ndarray) -> np.ndarray:
+                     kept_faces: np.ndarray, moved: np.ndarray | None = None) -> np.ndarray:
         """Eq. 6 for the vertices of touched faces only, the others held at a base animation.
 
         Compounding (3.2.2, Fig. 5) changes the gradients of the faces a layer
@@ -433,6 +499,7 @@ class DeformationTransfer:
         base : (k, n, 3) float array, the base animation's frames (e.g. the
             transfer of the base's gradients alone)
         kept_faces : (m,) bool array, faces whose vertices follow ``base``
+        moved : (p,) int array, optional, the faces not at rest (see :meth:`solve`)
 
         Returns
         -------
@@ -444,7 +511,7 @@ class DeformationTransfer:
         InvalidInput
             shapes that do not fit the factored mesh, or non-finite values.
         """
-        gradients = self._checked_gradients(gradients)
+        gradients, moved = self._checked_gradients(gradients, moved)
         base = np.asarray(base, dtype=np.float64)
         kept_faces = np.asarray(kept_faces, dtype=bool)
         if base.shape != (len(gradients),) + self.reference.shape:
@@ -459,7 +526,7 @@ class DeformationTransfer:
         region = self._region(kept_faces)
         frames = base.copy()
         if len(region.free):
-            frames[:, region.free] = region.solve(gradients, base[:, region.fixed])
+            frames[:, region.free] = region.solve(gradients, base[:, region.fixed], moved)
         return frames
 
     def _region(self, kept_faces: np.ndarray) -> _Factored:
@@ -481,7 +548,8 @@ class DeformationTransfer:
         self._regions.move_to_end(key)
         return self._regions[key]
 
-    def solve_following(self, gradients: np.ndarray, ring_targets: np.ndarray) -> np.ndarray:
+    def solve_following(self, gradients: np.ndarray, ring_targets: np.ndarray,
+                        moved: np.ndarray | None = None) -> np.ndarray:
         """Eq. 6 with the anchors placed so that the faces around them centre on targets.
 
         This carries root motion (:func:`root_targets`). The solution moves
@@ -496,6 +564,7 @@ class DeformationTransfer:
         gradients : (k, m, 3, 3) float array, M_j R_j of Eq. 6
         ring_targets : (k, a, 3) float array, where each anchor's ring of
             faces should have its centroid
+        moved : (p,) int array, optional, the faces not at rest (see :meth:`solve`)
 
         Returns
         -------
@@ -507,14 +576,14 @@ class DeformationTransfer:
             shapes that do not fit, non-finite values, or anchors so placed
             that their rings cannot be moved independently.
         """
-        gradients = self._checked_gradients(gradients)
+        gradients, moved = self._checked_gradients(gradients, moved)
         k, a = len(gradients), len(self.anchors)
         ring_targets = np.asarray(ring_targets, dtype=np.float64)
         if ring_targets.shape != (k, a, 3) or not np.isfinite(ring_targets).all():
             raise InvalidInput(f"transfer: root targets have shape {ring_targets.shape}, "
                                f"expected finite ({k}, {a}, 3)")
         rings = self._rings()
-        still = self.solve(gradients)
+        still = self.solve(gradients, moved=moved)
         missing = (ring_targets - _apply_to_frames(rings, still)).transpose(1, 0, 2)
         try:
             shift = np.linalg.solve(self._response(rings), missing.reshape(a, 3 * k))
@@ -522,7 +591,7 @@ class DeformationTransfer:
             raise InvalidInput("transfer: the anchors' rings do not move independently; "
                                "choose anchors farther apart for root motion") from error
         placed = self.reference[self.anchors] + shift.reshape(a, k, 3).transpose(1, 0, 2)
-        return self.solve(gradients, placed)
+        return self.solve(gradients, placed, moved)
 
     def _rings(self) -> sp.csr_matrix:
         """(a, n): the centroid of each anchor's ring of faces."""
@@ -595,7 +664,7 @@ def _check_anchors(anchors: np.ndarray, n_vertices: int, usable_faces: np.ndarra
 # report progress on long animations.
 FRAMES_PER_BATCH = 16
 
-Solve = Callable[[np.ndarray, np.ndarray], np.ndarray]
+Solve = Callable[..., np.ndarray]
 
 
 def frame_solver(system: DeformationTransfer, n_frames: int, base: Animation | None = None,
@@ -625,7 +694,8 @@ def frame_solver(system: DeformationTransfer, n_frames: int, base: Animation | N
 
     Returns
     -------
-    callable(gradients (j, m, 3, 3), frame ids (j,)) -> (j, n, 3) frames.
+    callable(gradients (j, m, 3, 3), frame ids (j,), moved=None) -> (j, n, 3) frames;
+    ``moved``, the faces not at rest (see :meth:`DeformationTransfer.solve`).
 
     Raises
     ------
@@ -642,14 +712,14 @@ def frame_solver(system: DeformationTransfer, n_frames: int, base: Animation | N
     if base is not None or len(layer_weights):
         return _region_solver(system, n_frames, base, layer_weights, root_motion, warn)
     if not root_motion:
-        return lambda batch, ids: system.solve(batch)
+        return lambda batch, ids, moved=None: system.solve(batch, moved=moved)
     if source.n_frames != n_frames:
         raise InvalidInput(f"transfer: root motion reads the source frame for frame, but the "
                            f"source has {source.n_frames} frames and the gradients {n_frames}")
     targets = root_targets(system.reference, system.faces, system.anchors,
                            source.reference.vertices, source.reference.faces, source.frames,
                            correspondence)
-    return lambda batch, ids: system.solve_following(batch, targets[ids])
+    return lambda batch, ids, moved=None: system.solve_following(batch, targets[ids], moved)
 
 
 def _region_solver(system: DeformationTransfer, n_frames: int, base: Animation | None,
@@ -681,4 +751,5 @@ def _region_solver(system: DeformationTransfer, n_frames: int, base: Animation |
         warn("transfer: every face has a nonzero weight in some layer, so no face keeps the "
              "base animation's positions")
     last = len(frames) - 1
-    return lambda batch, ids: system.solve_region(batch, frames[np.minimum(ids, last)], kept)
+    return lambda batch, ids, moved=None: system.solve_region(
+        batch, frames[np.minimum(ids, last)], kept, moved)

@@ -8,7 +8,7 @@ from animsynth.graph import In, Node, Out, Param, register
 from animsynth.nodes import types
 from animsynth.nodes.kernels.errors import InvalidInput
 from animsynth.nodes.kernels.mesh import Animation, Mesh
-from animsynth.nodes.kernels.pose import posed_gradients
+from animsynth.nodes.kernels.pose import posed_gradients, posed_moved_faces
 from animsynth.nodes.kernels.transfer import FRAMES_PER_BATCH, DeformationTransfer, frame_solver
 
 
@@ -69,6 +69,8 @@ class Transfer(Node):
         solve = frame_solver(system, gradients.n_frames, base, weights, source, correspondence,
                              root_motion, ctx.warn)
         every_frame = frames is None
+        moved = gradients.moved if rotations is None else posed_moved_faces(gradients.moved,
+                                                                            rotations)
         solved = []
         for first in range(0, len(chosen), FRAMES_PER_BATCH):
             ids = chosen[first:first + FRAMES_PER_BATCH]
@@ -78,6 +80,6 @@ class Transfer(Node):
                      else gradients.matrices[ids])
             if rotations is not None:
                 batch = posed_gradients(batch, rotations)
-            solved.append(solve(batch, ids))
+            solved.append(solve(batch, ids, moved))
             ctx.progress(first + len(batch), len(chosen), "frames solved")
         return Animation(Mesh(system.reference, system.faces), np.concatenate(solved), fps)
