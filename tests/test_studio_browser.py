@@ -21,6 +21,7 @@ from browsertools import CHROMIUM, CHROMIUM_ARGS
 from PIL import Image
 from studiotools import FRONT_LEFT_LEG, forked_session, monster_session, part_at, plain_monster
 
+from animsynth.apps.studio.model import mirrored_rays
 from animsynth.graph import load_graph
 from animsynth.nodes.kernels.mesh import face_centroids
 from animsynth.nodes.kernels.picking import brush_faces, pick_face, stroke_faces
@@ -320,6 +321,160 @@ def test_markers_and_a_pose_edit_by_clicks_in_the_browser(served_monster):
     np.testing.assert_allclose(model.animation().frames[app.frame], shown, atol=1e-4)
 
 
+def magenta(shot: bytes) -> np.ndarray:
+    """(k, 2) pixel positions (x, y) of a picture's magenta pixels: the proposed markers'
+    colour, which neither the meshes' overlays nor the marker dots use."""
+    rgb = np.asarray(Image.open(BytesIO(shot)).convert("RGB"), dtype=int)
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    rows, columns = np.nonzero((r > 200) & (b > 200) & (g < 90))
+    return np.column_stack([columns, rows])
+
+
+def test_proposed_markers_show_on_both_meshes_and_a_click_accepts_one(served_monster, tmp_path):
+    app, tab, page, camera = served_monster
+    model = app.model
+    pictures = DOCS if os.environ.get("ANIMSYNTH_WRITE_DOCS") == "1" else tmp_path
+    canvas = page.locator("canvas[data-engine]")
+    page.get_by_text("markers", exact=True).first.click()  # the folder starts closed
+    tab.layer.value, tab.tool.value = "legs_scribble", "markers"
+    plain = settled_shot(canvas)
+    assert not len(magenta(plain))
+
+    page.get_by_text("propose markers").click()
+    assert wait_for(lambda: "proposals, most important first" in tab.proposal_list.content), \
+        tab.proposal_list.content
+    proposals = model.proposed_markers("legs_scribble")
+    listed = [f"P{i}: {s}->{t}" for i, (s, t) in enumerate(proposals.tolist())]
+    assert all(pair in tab.proposal_list.content for pair in listed)
+    assert wait_for(lambda: page.get_by_text(re.compile(re.escape(listed[0]))).count() > 0)
+    shot = settled_shot(canvas, unlike=plain)
+    # Magenta diamonds where the proposals are, on the source (at rest in the row below)
+    # and on the target, and nowhere else.
+    source = model.value(model.chains["legs_scribble"].source_mesh).vertices
+    points = np.concatenate([source[proposals[:, 0]] + app.source_offsets()["legs_scribble"],
+                             model.target_mesh().vertices[proposals[:, 1]]])
+    where = np.array([to_pixels(camera, point) for point in points])
+    drawn = magenta(shot)
+    assert len(drawn) > 20, "no proposal shows"
+    apart = np.linalg.norm(drawn[:, None] - where[None], axis=2)
+    assert apart.min(axis=1).max() < 15, "magenta away from every proposal"
+    assert (apart.min(axis=0)[:len(proposals)] < 5).any() and \
+        (apart.min(axis=0)[len(proposals):] < 5).any(), "no proposal shows on one of the meshes"
+    # The README's picture, closer: the legs' source and the target's legs.
+    low, high = points.min(axis=0), points.max(axis=0)
+    middle = (low + high) / 2
+    framed = settled_shot(page)
+    # viser moves the point looked at with the camera: the position first, then the aim.
+    camera.position = tuple(middle + np.array([0.0, 0.15, 1.0]) * 0.9 * np.linalg.norm(high - low))
+    camera.look_at = tuple(middle)
+    settled_shot(page, pictures / "studio-proposals.png", unlike=framed)
+
+    # Accepting P1: typed into the page, then the button. The pair joins the markers as
+    # one edit, and the proposals are made again around it.
+    pairs = model.markers("legs_scribble")
+    field = page.get_by_label("proposal to accept")
+    field.fill("1")
+    field.press("Tab")
+    assert wait_for(lambda: tab.proposal_index.value == 1)
+    page.get_by_role("button", name="accept proposal").click()
+    assert wait_for(lambda: "proposal P1 accepted" in tab.status.content), tab.status.content
+    np.testing.assert_array_equal(model.markers("legs_scribble"),
+                                  [*pairs.tolist(), proposals[1].tolist()])
+    assert model.history.names(1)[0] == [
+        f"add marker pair {proposals[1, 0]}->{proposals[1, 1]} to legs_markers"]
+    assert f"{proposals[1, 0]}->" not in tab.proposal_list.content.split("):")[1]
+    assert wait_for(lambda: page.get_by_text(f"{len(pairs) + 1} pairs").count() > 0)
+
+    page.get_by_role("button", name="undo").click()
+    assert wait_for(lambda: "undo: add marker pair" in tab.status.content), tab.status.content
+    np.testing.assert_array_equal(model.markers("legs_scribble"), pairs)
+    assert all(pair in tab.proposal_list.content for pair in listed)
+
+
+def test_page_keys_size_the_brush_and_mirror_paints_across_the_symmetry_plane(served_monster,
+                                                                              monkeypatch):
+    app, tab, page, camera = served_monster
+    model = app.model
+    mesh = model.target_mesh()
+    step, largest = tab.radius.step, tab.radius.max
+    assert largest <= 0.3 * np.linalg.norm(np.ptp(mesh.vertices, axis=0)) < largest + step
+
+    def press(key: str) -> float:
+        before = tab.radius.value
+        page.keyboard.press(key)
+        assert wait_for(lambda: tab.radius.value != before), f"{key} did not reach the server"
+        return tab.radius.value
+
+    # Page Up and Page Down are viser command hotkeys: pressed on the page, they size this
+    # tab's brush by 1.25 and 0.8, in whole steps of its slider, up to the largest.
+    sizes = [tab.radius.value]
+    while sizes[-1] < largest:
+        sizes.append(press("PageUp"))
+    steps = np.array(sizes) / step
+    np.testing.assert_allclose(steps[1:], np.round(steps[1:]), atol=1e-9)
+    # Each press 1.25 times the last, to the nearest step; the last one stops at the largest.
+    assert (np.abs(steps[1:-1] - 1.25 * np.round(steps[:-2])) <= 0.5 + 1e-9).all(), steps
+    assert sizes[-1] == pytest.approx(largest) and steps[-1] < 1.25 * steps[-2] + 0.5
+    # At the largest, Page Up keeps it: the presses are handled in order, so the Page Down
+    # after it starts from the largest.
+    page.keyboard.press("PageUp")
+    page.keyboard.press("PageDown")
+    expected = round(round(largest / step) * 0.8) * step
+    assert wait_for(lambda: abs(tab.radius.value - expected) < 1e-9), tab.radius.value
+    # Down to one step, never below: a brush of a few steps still shrinks by one.
+    while tab.radius.value > step * 1.5:
+        press("PageDown")
+    page.keyboard.press("PageDown")
+    page.keyboard.press("PageUp")
+    assert wait_for(lambda: abs(tab.radius.value - 2 * step) < 1e-9), tab.radius.value
+
+    # The mirror checkbox: a stroke up the front left leg (z > 0, facing the camera)
+    # paints that leg alone, and ticked on the page, the same stroke its mirror image too.
+    strokes = []
+    paint_stroke = model.paint_stroke
+
+    def recorded(layer, rays, radius, erase=False, mirror=False):
+        strokes.append((list(rays), radius, mirror))
+        return paint_stroke(layer, rays, radius, erase=erase, mirror=mirror)
+
+    monkeypatch.setattr(model, "paint_stroke", recorded)
+    model.paint_faces("legs_scribble", np.flatnonzero(model.value("legs_scribble")), erase=True)
+    tab.layer.value, tab.radius.value = "legs_scribble", 0.08
+    settled_shot(page.locator("canvas[data-engine]"))
+    path = [to_pixels(camera, np.array([0.42, y, 0.32])) for y in np.linspace(0.3, 0.8, 3)]
+    centroids = face_centroids(mesh.vertices, mesh.faces)
+    plane = model.mirror_plane()
+    assert plane[0] == 2 and abs(plane[1]) < 1e-3  # z = 0: the monster's left and right
+
+    def stroke(mirror: bool) -> np.ndarray:
+        edits = len(model.history.done)
+        drag(page, tab, path)
+        assert wait_for(lambda: tab.live.drawn == len(tab.stroke)), "the dabs were never drawn"
+        live = np.flatnonzero(tab.live.covered)
+        page.mouse.up()
+        assert wait_for(lambda: len(model.history.done) == edits + 1 and not app.running), \
+            tab.status.content
+        rays, radius, mirrored = strokes[-1]
+        assert mirrored is mirror and radius == pytest.approx(0.08)
+        painted_faces = np.flatnonzero(model.value("legs_scribble"))
+        one_side = stroke_faces(mesh.vertices, mesh.faces, rays, radius)
+        expected = np.union1d(one_side, stroke_faces(mesh.vertices, mesh.faces,
+                                                     mirrored_rays(rays, plane), radius)) \
+            if mirror else one_side
+        np.testing.assert_array_equal(painted_faces, expected)
+        # The dabs showed what was applied, the mirror image too, before the release.
+        assert np.isin(live, painted_faces).all()
+        assert (centroids[live, 2] < 0).any() == mirror
+        assert (centroids[one_side, 2] > 0).all()
+        return painted_faces
+
+    plain = stroke(mirror=False)
+    assert (centroids[plain, 2] > 0).all()
+    model.undo()
+    page.get_by_text("mirror", exact=True).click()
+    assert wait_for(lambda: tab.mirror.value), "the checkbox did not reach the server"
+    both = stroke(mirror=True)
+    assert (centroids[both, 2] < 0).sum() >= 0.5 * len(plain)
 
 
 def test_two_tabs_paint_at_once_each_its_own_stroke_and_a_tab_closed_mid_drag_paints_nothing(

@@ -49,13 +49,14 @@ from animsynth.apps.studio import (
     scribble_nodes,
 )
 from animsynth.apps.studio.app import history_text, row_offsets
-from animsynth.apps.studio.model import mirrored_rays, symmetry_plane
+from animsynth.apps.studio.model import PROPOSALS, mirrored_rays, symmetry_plane
 from animsynth.apps.studio.playback import HeldFrames
 from animsynth.graph import load_graph
 from animsynth.graph.model import OutputRef
 from animsynth.nodes.formats import read_animation
 from animsynth.nodes.kernels.camera import camera_at
 from animsynth.nodes.kernels.layering import layer_times
+from animsynth.nodes.kernels.markers import vertex_flexibility
 from animsynth.nodes.kernels.mesh import face_centroids
 from animsynth.nodes.kernels.picking import rectangle_faces, stroke_faces
 from animsynth.nodes.kernels.rotations import matrices_from_quaternions
@@ -778,3 +779,41 @@ def test_the_brush_radius_is_bounded_by_the_targets_size(studio):
     with pytest.raises(ValueError, match="at most"):
         studio.paint_stroke("legs_scribble", [ray], 0.31 * diagonal)
     assert studio.paint_stroke("legs_scribble", [ray], 0.3 * diagonal) is not None
+
+
+def test_marker_proposals_lie_where_the_source_bends_and_accepting_one_adds_that_pair(studio):
+    layer = "legs_scribble"
+    chain = studio.chains[layer]
+    source = studio.value(chain.source_mesh)
+    pairs = studio.markers(layer)
+    proposals = studio.proposed_markers(layer)
+    assert proposals.shape == (PROPOSALS, 2) and proposals.dtype == np.int64
+    assert studio.proposed_markers(layer) is proposals  # kept while nothing changes
+    # New source vertices, each on faces flexible beyond most of the source's.
+    assert not np.isin(proposals[:, 0], pairs[:, 0]).any()
+    weights = vertex_flexibility(source.vertices, source.faces, studio.value(chain.indicator))
+    assert (weights[proposals[:, 0]] > np.percentile(weights, 90)).all()
+    # Each target vertex is where the warp puts its source vertex: within a few percent
+    # of the target's diagonal of the warped source vertex.
+    warped = studio.value(f"{chain.warp}.source").vertices[proposals[:, 0]]
+    target = studio.target_mesh().vertices
+    assert np.linalg.norm(target[proposals[:, 1]] - warped, axis=1).max() \
+        < 0.05 * np.linalg.norm(np.ptp(target, axis=0))
+
+    edit = studio.accept_proposal(layer, 2)
+    np.testing.assert_array_equal(studio.markers(layer), [*pairs.tolist(), proposals[2].tolist()])
+    assert edit.node_id == "legs_markers" and "legs_warp" in computed(edit)
+    after = studio.proposed_markers(layer)
+    assert after is not proposals and proposals[2, 0] not in after[:, 0]
+    studio.undo()
+    np.testing.assert_array_equal(studio.markers(layer), pairs)
+    np.testing.assert_array_equal(studio.proposed_markers(layer), proposals)
+
+    for bad in (PROPOSALS, -1, 1.5, "0"):
+        with pytest.raises(ValueError, match="proposal"):
+            studio.accept_proposal(layer, bad)
+    with pytest.raises(ValueError, match="proposal count"):
+        studio.proposed_markers(layer, count=-2)
+    with pytest.raises(ValueError, match="no layer"):
+        studio.proposed_markers("no_such_layer")
+    np.testing.assert_array_equal(studio.markers(layer), pairs)

@@ -12,7 +12,10 @@ frames held in the browser (:mod:`.playback`). The pointer does what the
   for one dab, or shift-drag a rectangle (faces seen from the camera whose
   centroids fall inside);
 - markers: click a vertex of the chosen layer's source (shown at rest),
-  then one of the target: the pair joins the layer's markers;
+  then one of the target: the pair joins the layer's markers; "propose
+  markers" shows the pairs the studio proposes (where the source bends and
+  no marker is near, the model's ``proposed_markers``) as magenta diamonds
+  numbered P0 (the most important) on, and "accept proposal" adds one;
 - pose: click a face of a stiff part; the angle slider, or a drag on the
   target around the part, turns it about the view axis and the frame on
   screen is re-solved; "commit pose" keeps it.
@@ -47,6 +50,7 @@ import numpy as np
 
 from animsynth.apps.studio.layers import LAYER_TYPES, node_of
 from animsynth.apps.studio.model import (
+    MAX_BRUSH,
     Edit,
     StudioModel,
     brushed_faces,
@@ -98,6 +102,10 @@ RING_COLOUR = (255, 255, 255)
 LIFT = 0.002
 # The chosen source vertex of a marker pair being placed.
 PICKED_COLOUR = (255, 215, 0)
+# Proposed marker pairs: diamonds this many times a marker dot's size, in a colour that
+# neither the markers, the indicator's blue to red nor the scribbles' palette use.
+PROPOSAL_COLOUR = (255, 0, 255)
+PROPOSAL_SIZE = 2.5
 # No shadows: they add little to meshes side by side and double what a software
 # renderer (a headless browser, a machine without a GPU) draws each frame.
 PLAIN = {"cast_shadow": False, "receive_shadow": False}
@@ -279,6 +287,12 @@ class Tab:
             self.marker_list = gui.add_markdown("")
             self.marker_index = gui.add_number("pair to remove", 0, min=0, step=1)
             self.remove_marker = gui.add_button("remove pair")
+            self.propose = gui.add_checkbox(
+                "propose markers", False,
+                hint="in the markers tool, show the pairs where new markers matter most")
+            self.proposal_list = gui.add_markdown("")
+            self.proposal_index = gui.add_number("proposal to accept", 0, min=0, step=1)
+            self.accept_proposal = gui.add_button("accept proposal")
         with slots["pose"]:
             self.angle = gui.add_slider("angle", min=-180.0, max=180.0, step=1.0,
                                         initial_value=0.0)
@@ -301,7 +315,7 @@ class Tab:
         # removed control refuses changes: a tab that closed has nothing to show.
         with contextlib.suppress(RuntimeError):
             for button in (self.apply_layer, self.remove_layer, self.remove_marker,
-                           self.commit_pose, self.discard_pose):
+                           self.accept_proposal, self.commit_pose, self.discard_pose):
                 button.disabled = disabled
 
     def chosen_layer(self) -> str | None:
@@ -444,8 +458,8 @@ class StudioApp:
         # viser's hotkeys have no [ and ]: page up and down size the brush instead.
         for label, key, factor in (("larger brush", "pageup", 1.25),
                                    ("smaller brush", "pagedown", 0.8)):
-            gui.add_command(label, hotkey=key).on_trigger(self._for_tab(
-                functools.partial(self._resize_event, factor=factor)))
+            gui.add_command(label, hotkey=key).on_trigger(
+                functools.partial(self._brush_key, factor=factor))
         self.frame_slider.on_update(self._guarded(lambda _: self.show_frame(int(self.frame_slider.value))))
         for button, action in ((self.undo, self._undo), (self.redo, self._redo),
                                (self.add_layer, self._add_layer), (self.save, self._save),
@@ -459,16 +473,21 @@ class StudioApp:
         """A new tab: its own controls, wired to it, and its target drawn."""
         with self.model.lock:
             step = round(0.005 * self.diagonal, 4)
+            # A whole number of steps, and never above what the model paints with: rounded
+            # to four places, 0.3 of the diagonal could be a little more.
+            largest = min(step * np.floor(MAX_BRUSH * self.diagonal / step),
+                          MAX_BRUSH * self.diagonal)
             tab = Tab(client, self.slots, self.model.layers,
-                      (step, round(0.3 * self.diagonal, 4), round(0.05 * self.diagonal, 4)))
+                      (step, largest, round(0.05 * self.diagonal, 4)))
             self.tabs[tab.client_id] = tab
-            for control in (tab.layer, tab.overlay, tab.tool):
+            for control in (tab.layer, tab.overlay, tab.tool, tab.propose):
                 control.on_update(lambda _, tab=tab: self._attempt(tab, self.refresh_tab))
             tab.angle.on_update(lambda _, tab=tab: self._attempt(tab, self._preview_pose))
             tab.radius.on_update(lambda _, tab=tab: self._attempt(tab, self._draw_ring, None))
             for button, action in ((tab.apply_layer, self._apply_layer),
                                    (tab.remove_layer, self._remove_layer),
                                    (tab.remove_marker, self._remove_marker),
+                                   (tab.accept_proposal, self._accept_proposal),
                                    (tab.commit_pose, self._commit_pose),
                                    (tab.discard_pose, self._discard_pose)):
                 button.on_click(self._button(action))
@@ -731,9 +750,10 @@ class StudioApp:
         layer = tab.chosen_layer()
         chain = None if layer is None else self.model.chains[layer]
         scene = tab.client.scene
-        for node in ("/markers", "/marker_numbers"):  # the last layer's
+        for node in ("/markers", "/marker_numbers", "/proposals"):  # the last layer's
             scene.remove_by_name(node)
         tab.source_markers = None
+        tab.proposal_list.content = ""
         if chain is None or chain.markers is None or chain.source_mesh is None:
             tab.marker_list.content = "this layer has no markers node"
             return
@@ -769,6 +789,30 @@ class StudioApp:
                             position=tuple(point), anchor="bottom-right")
         listed = ", ".join(f"{i}: {s}->{t}" for i, (s, t) in enumerate(pairs.tolist()))
         tab.marker_list.content = f"{len(pairs)} pairs (source->target vertex): {listed}"
+        if tab.propose.value and tab.tool.value == "markers":
+            self.show_proposals(tab, layer, source_mesh, offset)
+
+    def show_proposals(self, tab: Tab, layer: str, source_mesh: Any, offset: np.ndarray) -> None:
+        """Mark the pairs proposed for a tab's layer on its source (at rest, drawn at
+        ``offset``) and the target, numbered P0 (the most important) on, and list them."""
+        pairs = self.model.proposed_markers(layer)
+        if not len(pairs):
+            tab.proposal_list.content = "no proposals: nowhere else on the source bends"
+            return
+        scene = tab.client.scene
+        scene.add_frame("/proposals", show_axes=False)
+        for where, vertices in (("source", source_mesh.vertices[pairs[:, 0]] + offset),
+                                ("target", self.mesh.vertices[pairs[:, 1]])):
+            scene.add_point_cloud(f"/proposals/{where}/points", vertices, PROPOSAL_COLOUR,
+                                  point_size=PROPOSAL_SIZE * MARKER_SIZE * self.diagonal,
+                                  point_shape="diamond", precision="float32")
+            for index, point in enumerate(vertices):
+                scene.add_label(f"/proposals/{where}/P{index}", f"P{index}",
+                                position=tuple(point), font_screen_scale=0.6,
+                                anchor="top-right")
+        listed = ", ".join(f"P{i}: {s}->{t}" for i, (s, t) in enumerate(pairs.tolist()))
+        tab.proposal_list.content = (f"{len(pairs)} proposals, most important first "
+                                     f"(source->target vertex): {listed}")
 
     def show_frame(self, frame: int) -> None:
         """Show one frame of the result, and the frame each source plays then."""
@@ -945,10 +989,28 @@ class StudioApp:
                                        float(tab.radius.value)),
             RING_COLOUR, thickness=2.0, thickness_units="screen")
 
+    async def _brush_key(self, event: Any, factor: float) -> None:
+        """A brush hotkey's callback (see :meth:`_resize_event`).
+
+        It is async so that viser runs it on its event loop, presses in the order they
+        came, each seeing the radius the one before set: a held key repeats, and in
+        viser's thread pool two presses could read the same radius and count once.
+        """
+        tab = self.tabs.get(event.client_id)
+        if tab is not None:
+            self._attempt(tab, self._resize_event, event, factor)
+
     def _resize_event(self, tab: Tab, event: Any, factor: float) -> None:
-        """Make the tab's brush larger or smaller (a hotkey), within the slider's range."""
-        radius = float(np.clip(float(tab.radius.value) * factor, tab.radius.min, tab.radius.max))
-        tab.radius.value = round(radius / tab.radius.step) * tab.radius.step
+        """Make the tab's brush larger or smaller (a hotkey) by ``factor``, in whole steps of
+        the slider and within its range."""
+        step = tab.radius.step
+        now = round(float(tab.radius.value) / step)
+        steps = round(now * factor)
+        # A brush a step or two wide would round back to its own size: it changes by a
+        # step at least.
+        if steps == now:
+            steps += 1 if factor > 1 else -1
+        tab.radius.value = min(max(steps, 1) * step, tab.radius.max)
 
     def _on_rectangle(self, tab: Tab, event: Any) -> None:
         if tab.tool.value not in ("paint", "erase"):
@@ -1050,6 +1112,13 @@ class StudioApp:
     def _remove_marker(self, tab: Tab) -> None:
         edit = self.model.remove_marker(tab.layer_name(), tab.marker_index.value)
         self._after_edit(tab, edit, f"marker pair removed from `{edit.node_id}`")
+
+    def _accept_proposal(self, tab: Tab) -> None:
+        index = tab.proposal_index.value
+        edit = self.model.accept_proposal(tab.layer_name(), index)
+        source_vertex, target_vertex = edit.changes["pairs"][-1]
+        self._after_edit(tab, edit, f"proposal P{index} accepted: marker pair "
+                                    f"{source_vertex}->{target_vertex} added to `{edit.node_id}`")
 
     def _pose_arguments(self, tab: Tab) -> tuple[Any, ...]:
         if tab.pose_face is None:

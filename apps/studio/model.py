@@ -74,6 +74,7 @@ from animsynth.graph.node import CachePolicy
 from animsynth.graph.validate import graph_problems
 from animsynth.nodes.kernels.camera import Camera
 from animsynth.nodes.kernels.layering import layer_times
+from animsynth.nodes.kernels.markers import marker_proposals, warped_partners
 from animsynth.nodes.kernels.mesh import bounding_box_diagonal, point_tree
 from animsynth.nodes.kernels.picking import rectangle_faces, stroke_faces
 from animsynth.nodes.recipes import (
@@ -100,6 +101,9 @@ EXPORT_SUFFIXES = (".glb", ".npz", ".pc2")
 MAX_BRUSH = 0.3
 # How far from a rotation a view matrix may be (the pose node's own tolerance).
 ROTATION_TOLERANCE = 1e-6
+# How many marker pairs the studio proposes at a time: a few to choose from; each one
+# accepted makes the proposals again around it.
+PROPOSALS = 8
 
 
 def kept_nodes(nodes: dict[str, NodeSpec]) -> dict[str, NodeSpec]:
@@ -393,6 +397,9 @@ class StudioModel:
         # The palette index each layer was given, gone layers included (see layer_colours).
         self.colours: dict[str, int] = {}
         self.symmetry: tuple[int, float] | None = None
+        # Each layer's last marker proposals, with the content hashes of what they were
+        # made from (see proposed_markers).
+        self.proposals: dict[str, tuple[tuple[Any, ...], np.ndarray]] = {}
         self._read_structure()
         self.mesh_ref = target_mesh_ref(self.graph, self.result_ref)
 
@@ -921,6 +928,65 @@ class StudioModel:
                 raise ValueError("the last marker pair cannot be removed: the warp needs one")
             return self._set_markers(f"remove marker pair {index} of {chain.markers_node}",
                                      chain, pairs[:index] + pairs[index + 1:])
+
+    @locked
+    def proposed_markers(self, layer: str, count: int = PROPOSALS) -> np.ndarray:
+        """Marker pairs the studio proposes for a layer, where they matter most first.
+
+        The source vertices are :func:`~animsynth.nodes.kernels.markers.marker_proposals`
+        of the layer's indicator, away from the markers it has; each target vertex is the
+        one the layer's warp puts there
+        (:func:`~animsynth.nodes.kernels.markers.warped_partners`). They are kept until
+        the indicator, the markers or the warp change (by their content hashes), so
+        redrawing costs nothing.
+
+        Returns
+        -------
+        (q, 2) int64 array of (source vertex, target vertex) pairs, q <= ``count``:
+        fewer when no other source vertex bends.
+
+        Raises
+        ------
+        ValueError
+            an unknown layer, one without an indicator, markers or warp, a bad count.
+        """
+        chain = self.chain(layer, "indicator", "markers", "source_mesh", "warp")
+        source = self.value(chain.source_mesh)
+        count = whole_number(count, "proposal count", 0, len(source.vertices) + 1)
+        run = self.last or self.run()
+        made_from = (count, *(tuple(sorted(run.states[str(node_of(ref))].hashes.items()))
+                              for ref in (chain.indicator, chain.markers, chain.warp)))
+        kept = self.proposals.get(layer)
+        if kept is not None and kept[0] == made_from:
+            return kept[1]
+        source_ids = marker_proposals(source.vertices, source.faces,
+                                      self.value(chain.indicator), self.markers(layer)[:, 0],
+                                      count)
+        warped_source, warped_target = (self.value(f"{chain.warp}.{port}")
+                                        for port in ("source", "target"))
+        pairs = np.column_stack([source_ids, warped_partners(
+            warped_source.vertices, warped_source.faces, warped_target.vertices,
+            warped_target.faces, source_ids)]).astype(np.int64)
+        pairs.setflags(write=False)  # kept and handed out again: nobody may change it
+        self.proposals[layer] = (made_from, pairs)
+        return pairs
+
+    def accept_proposal(self, layer: str, index: int) -> Edit:
+        """Add the ``index``-th of a layer's proposed marker pairs (:meth:`proposed_markers`)
+        to its markers, as :meth:`add_marker` does.
+
+        Raises
+        ------
+        ValueError
+            an unknown layer, one without proposals, an index out of range.
+        """
+        with self.lock:
+            pairs = self.proposed_markers(layer)
+            if not len(pairs):
+                raise ValueError(f"layer {layer!r} has no marker proposals: nowhere else on "
+                                 "its source bends")
+            source_vertex, target_vertex = pairs[whole_number(index, "proposal", 0, len(pairs))]
+            return self.add_marker(layer, int(source_vertex), int(target_vertex))
 
     def _set_markers(self, name: str, chain: LayerChain, pairs: list[list[int]]) -> Edit:
         """Make the layer's markers node a ``load_markers`` node with these inline pairs.

@@ -173,33 +173,50 @@ def scribble_distance(vertices: np.ndarray, faces: np.ndarray, scribbled: np.nda
     return np.where(reached & np.isfinite(distance), distance, np.inf)
 
 
-def heat_method_distance(vertices: np.ndarray, faces: np.ndarray, sources: np.ndarray,
-                         ) -> np.ndarray:
-    """Geodesic distance of every vertex from the nearest source vertex (heat method).
+def heat_distance_solver(vertices: np.ndarray, faces: np.ndarray):
+    """potpourri3d's heat-method solver of a mesh, its operators factored once for any
+    sources (a solve then costs a fifteenth of a new solver at Elephant size).
 
-    potpourri3d's solver, on an intrinsic Delaunay triangulation of the mesh
-    (robust to thin and degenerate triangles); on a mesh it cannot build
-    that triangulation of, on the mesh as it is.
+    On an intrinsic Delaunay triangulation of the mesh (robust to thin and
+    degenerate triangles); on a mesh it cannot build that triangulation of,
+    on the mesh as it is.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array, every vertex used by a face
+    faces : (m, 3) int array
+
+    Returns
+    -------
+    potpourri3d.MeshHeatMethodDistanceSolver
+    """
+    try:
+        import potpourri3d
+    except ImportError:
+        raise InvalidInput("geodesic distances need the package potpourri3d "
+                           "(pip install potpourri3d)") from None
+    try:
+        return potpourri3d.MeshHeatMethodDistanceSolver(vertices, faces, use_robust=True)
+    except (RuntimeError, ValueError):
+        return potpourri3d.MeshHeatMethodDistanceSolver(vertices, faces, use_robust=False)
+
+
+def heat_method_distance(vertices: np.ndarray, faces: np.ndarray, sources: np.ndarray,
+                         solver=None) -> np.ndarray:
+    """Geodesic distance of every vertex from the nearest source vertex (heat method).
 
     Parameters
     ----------
     vertices : (n, 3) float array, every vertex used by a face
     faces : (m, 3) int array
     sources : (s,) int array of vertex ids, at least one
+    solver : :func:`heat_distance_solver` of this mesh, optional (made here without)
 
     Returns
     -------
     (n,) float64 array, 0 at the sources, in the vertices' units
     """
-    try:
-        import potpourri3d
-    except ImportError:
-        raise InvalidInput("geodesic_weights needs the package potpourri3d "
-                           "(pip install potpourri3d)") from None
-    try:
-        solver = potpourri3d.MeshHeatMethodDistanceSolver(vertices, faces, use_robust=True)
-    except (RuntimeError, ValueError):
-        solver = potpourri3d.MeshHeatMethodDistanceSolver(vertices, faces, use_robust=False)
+    solver = heat_distance_solver(vertices, faces) if solver is None else solver
     distance = np.asarray(solver.compute_distance_multisource(np.asarray(sources).tolist()),
                           dtype=np.float64)
     # The Poisson solve fixes distance only up to a constant, and inside a large source
