@@ -249,7 +249,9 @@ def _moved_faces(base: PolarGradients, weights: np.ndarray) -> np.ndarray | None
     moved faces and every face of nonzero weight; None where the base's are unknown."""
     if base.moved is None:
         return None
-    return np.union1d(base.moved, np.flatnonzero(weights > 0))
+    moved = weights > 0
+    moved[base.moved] = True
+    return np.flatnonzero(moved)
 
 
 def _layer_polar(layer: PolarGradients, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

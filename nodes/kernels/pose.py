@@ -135,7 +135,12 @@ def turned_faces(rotations: np.ndarray) -> np.ndarray:
 def posed_moved_faces(moved: np.ndarray | None, rotations: np.ndarray) -> np.ndarray | None:
     """The faces of :func:`posed_gradients` not at rest: those of the gradients
     (``moved``, (p,) sorted int or None for any) and those the pose turns."""
-    return None if moved is None else np.union1d(moved, turned_faces(rotations))
+    if moved is None:
+        return None
+    faces = np.zeros(len(rotations), dtype=bool)
+    faces[moved] = True
+    faces[turned_faces(rotations)] = True
+    return np.flatnonzero(faces)
 
 
 def solve_posed_frame(

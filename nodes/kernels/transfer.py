@@ -275,6 +275,7 @@ class _Factored:
         self.rhs_operator = _frame_layout(weighted_transpose[free], n_faces)
         self._by_column: sp.csc_matrix | None = None
         self._rest_rhs: np.ndarray | None = None
+        self._last_moved: tuple[np.ndarray, sp.csc_matrix, np.ndarray] | None = None
         rows = laplacian[free]
         self.coupling = rows[:, fixed].tocsr()
         system = rows[:, free].tocsc()
@@ -318,9 +319,7 @@ class _Factored:
         if moved is None or len(moved) > _MOVED_SHARE * self.n_faces:
             operator, rest, faces = self.rhs_operator, 0.0, slice(None)
         else:
-            columns = (9 * moved[:, None] + np.arange(9)).ravel()
-            operator = self._columns()[:, columns].tocsr()
-            rest = self._rest() - (operator @ np.tile(np.eye(3).ravel(), len(moved))).reshape(free, 3)
+            operator, rest = self._moved_operator(moved)
             faces = moved
 
         def sides(block: slice) -> None:
@@ -333,11 +332,21 @@ class _Factored:
         threaded_blocks(sides, k, 1)
         return rhs
 
-    def _columns(self) -> sp.csc_matrix:
-        """The right-hand side operator by columns, to pick the moved faces' (made once)."""
+    def _moved_operator(self, moved: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray]:
+        """The right-hand side operator's columns of the moved faces, (3 f, 9 p), and the
+        rest pose's share of the other faces, (f, 3).
+
+        The last pair is kept: the steps of a pose drag move the same faces.
+        """
+        if self._last_moved is not None and np.array_equal(self._last_moved[0], moved):
+            return self._last_moved[1:]
         if self._by_column is None:
             self._by_column = self.rhs_operator.tocsc()
-        return self._by_column
+        operator = self._by_column[:, (9 * moved[:, None] + np.arange(9)).ravel()]
+        moved_rest = operator @ np.tile(np.eye(3).ravel(), len(moved))
+        rest = self._rest() - moved_rest.reshape(len(self.free), 3)
+        self._last_moved = (moved.copy(), operator, rest)
+        return operator, rest
 
     def _rest(self) -> np.ndarray:
         """(f, 3): G^T W of the identity on every face, the rest pose's right-hand side."""
