@@ -89,8 +89,7 @@ def pose_rotations(
     rotations = np.zeros(weights.shape + (4,))
     rotations[:, 0] = 1.0
     moving = np.flatnonzero(weights > 0)
-    rotations[moving] = axis_angle_quaternions(np.broadcast_to(axis, (len(moving), 3)),
-                                               weights[moving] * angle)
+    rotations[moving] = axis_angle_quaternions(axis, weights[moving] * angle)  # one axis, broadcast
     return rotations
 
 
