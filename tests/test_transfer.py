@@ -266,6 +266,11 @@ def test_a_solve_from_the_moved_faces_alone_equals_the_whole_solve():
     assert np.abs(whole - tube.animation.reference.vertices).max() > 1e-3 * diagonal
     np.testing.assert_allclose(solver.solve(rest_elsewhere, moved=moved), whole,
                                rtol=0, atol=1e-12 * diagonal)
+    more = np.union1d(moved, np.flatnonzero(tube.left)[:5])  # a superset is as good
+    for _ in range(2):  # one frame: the whole product for new moved faces, theirs after
+        np.testing.assert_allclose(solver.solve(rest_elsewhere[2:3], moved=more),
+                                   solver.solve(rest_elsewhere[2:3]), rtol=0,
+                                   atol=1e-12 * diagonal)
     kept = ~(tube.right | tube.band)
     np.testing.assert_allclose(solver.solve_region(rest_elsewhere, frames, kept, moved),
                                solver.solve_region(rest_elsewhere, frames, kept),

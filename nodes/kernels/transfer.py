@@ -86,6 +86,8 @@ _ANCHOR_BATCH = 64
 # Up to this share of moved faces, right-hand sides are summed over the moved faces
 # alone; beyond it the whole product is as fast.
 _MOVED_SHARE = 0.5
+# Frames from which the moved faces' operator pays for itself at its first use.
+_MOVED_FRAMES = 4
 
 
 def gradient_operator(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
@@ -275,7 +277,7 @@ class _Factored:
         self.rhs_operator = _frame_layout(weighted_transpose[free], n_faces)
         self._by_column: sp.csc_matrix | None = None
         self._rest_rhs: np.ndarray | None = None
-        self._last_moved: tuple[np.ndarray, sp.csc_matrix, np.ndarray] | None = None
+        self._last_moved: tuple[np.ndarray, sp.csc_matrix | None, np.ndarray | None] | None = None
         rows = laplacian[free]
         self.coupling = rows[:, fixed].tocsr()
         system = rows[:, free].tocsc()
@@ -316,11 +318,9 @@ class _Factored:
         """
         k, free = len(gradients), len(self.free)
         rhs = np.empty((free, k, 3))
-        if moved is None or len(moved) > _MOVED_SHARE * self.n_faces:
-            operator, rest, faces = self.rhs_operator, 0.0, slice(None)
-        else:
-            operator, rest = self._moved_operator(moved)
-            faces = moved
+        by_moved = None if moved is None else self._moved_operator(moved, k)
+        operator, rest, faces = ((self.rhs_operator, 0.0, slice(None)) if by_moved is None
+                                 else (*by_moved, moved))
 
         def sides(block: slice) -> None:
             for j in range(k)[block]:
@@ -332,14 +332,26 @@ class _Factored:
         threaded_blocks(sides, k, 1)
         return rhs
 
-    def _moved_operator(self, moved: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray]:
+    def _moved_operator(self, moved: np.ndarray,
+                        k: int) -> tuple[sp.csc_matrix, np.ndarray] | None:
         """The right-hand side operator's columns of the moved faces, (3 f, 9 p), and the
-        rest pose's share of the other faces, (f, 3).
+        rest pose's share of the other faces, (f, 3), for a solve of ``k`` frames; None
+        where the whole product is cheaper.
 
-        The last pair is kept: the steps of a pose drag move the same faces.
+        It is: with more than :data:`_MOVED_SHARE` of the faces moved, and for fewer
+        than :data:`_MOVED_FRAMES` frames the first time a set of moved faces comes
+        (making the operator costs about what it saves on one frame: the frame on
+        screen after a scribble change). The last pair is kept, so the second time
+        it is made and reused (the steps of a pose drag move the same faces).
         """
-        if self._last_moved is not None and np.array_equal(self._last_moved[0], moved):
+        if len(moved) > _MOVED_SHARE * self.n_faces:
+            return None
+        seen = self._last_moved is not None and np.array_equal(self._last_moved[0], moved)
+        if seen and self._last_moved[1] is not None:
             return self._last_moved[1:]
+        if not seen and k < _MOVED_FRAMES:
+            self._last_moved = (moved.copy(), None, None)
+            return None
         if self._by_column is None:
             self._by_column = self.rhs_operator.tocsc()
         operator = self._by_column[:, (9 * moved[:, None] + np.arange(9)).ravel()]
