@@ -99,14 +99,57 @@ def round_cone_distances(points: np.ndarray, cones: RoundCones) -> np.ndarray:
     -------
     (p, b) float64 array
     """
-    axes = cones.ends - cones.starts
-    lengths = np.linalg.norm(axes, axis=1)
-    units = axes / lengths[:, None]
+    units = _units(cones)
     offsets = points[:, None, :] - cones.starts[None]
     along = np.einsum("pbk,bk->pb", offsets, units)
     radial = offsets - along[..., None] * units[None]
     across = np.einsum("pbk,bk->pb", radial, cones.normals)
     rest_sq = np.maximum(np.einsum("pbk,pbk->pb", radial, radial) - across**2, 0.0)
+    return _cone_distances(along, across, rest_sq, cones)
+
+
+def _units(cones: RoundCones) -> np.ndarray:
+    """(b, 3): the cones' unit axes."""
+    axes = cones.ends - cones.starts
+    return axes / np.linalg.norm(axes, axis=1)[:, None]
+
+
+def _box_distances(cone: RoundCones, xs: np.ndarray, ys: np.ndarray,
+                   zs: np.ndarray) -> np.ndarray:
+    """:func:`round_cone_distances` of one cone at the points of a box of the grid.
+
+    The box's points are all (x, y, z) of three coordinate lists, so every
+    projection (along the axis, across the flattened normal, squared
+    distance from the start) is a sum of three one-dimensional terms:
+    summed by broadcasting, without the (p, 3) points, their offsets and
+    the radial vectors (a third of the field's time at a million triangles).
+
+    Parameters
+    ----------
+    cone : RoundCones with one cone
+    xs, ys, zs : (a,), (b,), (c,) float arrays, the box's coordinates
+
+    Returns
+    -------
+    (a, b, c) float64 array
+    """
+    unit, normal = _units(cone)[0], cone.normals[0]
+    offsets = [(coordinates - start).reshape(shape) for coordinates, start, shape
+               in zip((xs, ys, zs), cone.starts[0], ((-1, 1, 1), (1, -1, 1), (1, 1, -1)))]
+    along = sum(w * d for w, d in zip(unit, offsets))
+    # The radial part's component along the normal (the normal is across the axis).
+    across = sum(w * d for w, d in zip(normal, offsets)) - along * float(normal @ unit)
+    squared = sum(d * d for d in offsets)
+    rest_sq = np.maximum(squared - along**2 - across**2, 0.0)
+    return _cone_distances(along, across, rest_sq, cone)
+
+
+def _cone_distances(along: np.ndarray, across: np.ndarray, rest_sq: np.ndarray,
+                    cones: RoundCones) -> np.ndarray:
+    """Signed distances from a point's coordinates in each cone's frame: ``along`` its
+    axis from the start, ``across`` along its normal, and ``rest_sq`` the square of the
+    rest of the distance from the axis; arrays that broadcast against the cones' (b,)."""
+    lengths = np.linalg.norm(cones.ends - cones.starts, axis=-1)
     out = np.sqrt((across / cones.flatness) ** 2 + rest_sq)
     # In the (along, out) half-plane the side of the cone is the line tangent to
     # both circles, with outward normal (sin, cos), sin = (r0 - r1) / length.
@@ -199,14 +242,12 @@ def union_field(cones: RoundCones, grid: Grid) -> np.ndarray:
     first = np.clip(first, 0, np.array(grid.shape) - 1)
     last = np.clip(last, 0, np.array(grid.shape) - 1)
     for b in range(cones.n_cones):
-        ranges = [np.arange(first[b, a], last[b, a] + 1) for a in range(3)]
-        box = tuple(slice(r[0], r[-1] + 1) for r in ranges)
-        points = np.stack(np.meshgrid(*ranges, indexing="ij"), axis=-1).reshape(-1, 3)
-        points = grid.origin + grid.spacing * points
-        distance = round_cone_distances(points, cones.subset(slice(b, b + 1)))[:, 0]
-        merged = smooth_minimum(field[box].ravel().astype(np.float64), distance,
-                                float(cones.blends[b]))
-        field[box] = merged.reshape(field[box].shape)
+        box = tuple(slice(first[b, a], last[b, a] + 1) for a in range(3))
+        xs, ys, zs = (grid.origin[a] + grid.spacing * np.arange(first[b, a], last[b, a] + 1)
+                      for a in range(3))
+        distance = _box_distances(cones.subset(slice(b, b + 1)), xs, ys, zs)
+        field[box] = smooth_minimum(field[box].astype(np.float64), distance,
+                                    float(cones.blends[b]))
     return field
 
 
