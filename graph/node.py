@@ -98,10 +98,13 @@ class Param:
             return None
         if self.kind == "float":
             return float(value)
+        # Lists are copied whole, items as they are unless they are floats: a face-id list
+        # (tens of thousands after some painting) is coerced at every run of its graph.
         if self.kind == "list" and self.item_length is not None:
-            return [[_coerce_item(self.items, v) for v in item] for item in value]
+            return [[float(v) for v in item] if self.items == "float" else list(item)
+                    for item in value]
         if self.kind == "list":
-            return [_coerce_item(self.items, v) for v in value]
+            return [float(v) for v in value] if self.items == "float" else list(value)
         return value
 
     def check(self, value: AnyValue) -> str | None:
@@ -280,10 +283,6 @@ def _all_of_kind(kind: str, values: list) -> bool:
     if kind == "str":
         return types <= {str} and not any(map(_not_unicode, values))
     return False
-
-
-def _coerce_item(kind: str | None, value: AnyValue) -> AnyValue:
-    return float(value) if kind == "float" else value
 
 
 def _json_kind(value: AnyValue) -> str:

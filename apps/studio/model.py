@@ -1084,10 +1084,10 @@ class StudioModel:
             # A preview the graph's checks refuse (an angle beyond the pose node's range)
             # or that fails must not stay in the graph: every later run would refuse it.
             try:
-                problems = graph_problems(self.graph)
-                if problems:
-                    raise ValueError(str(GraphError(problems)))
-                result = self.session.run([frame_node])
+                try:  # the session checks the graph first, as every run does
+                    result = self.session.run([frame_node])
+                except GraphError as error:
+                    raise ValueError(str(error)) from None
                 if result.failures:
                     raise ValueError(f"the pose could not be solved: {result.failures[0]}")
             except ValueError:
