@@ -93,17 +93,20 @@ def pose_rotations(
     return rotations
 
 
-def posed_gradients(gradients: np.ndarray, rotations: np.ndarray) -> np.ndarray:
+def posed_gradients(gradients: np.ndarray, rotations: np.ndarray,
+                    in_place: bool = False) -> np.ndarray:
     """The product M R of Eq. 6 for every face (and frame).
 
     Parameters
     ----------
     gradients : (..., m, 3, 3) float array, M
     rotations : (m, 4) float array, R as unit quaternions w-x-y-z
+    in_place : bool, write the product into ``gradients`` (a float64 array of the
+        caller's own, such as frames just taken out of an animation) instead of a copy
 
     Returns
     -------
-    (..., m, 3, 3) float64 array.
+    (..., m, 3, 3) float64 array, ``gradients`` itself when ``in_place``.
 
     Raises
     ------
@@ -119,7 +122,7 @@ def posed_gradients(gradients: np.ndarray, rotations: np.ndarray) -> np.ndarray:
         )
     # Only faces that turn are multiplied; a pose edit turns a part, not the mesh.
     turned = turned_faces(rotations)
-    posed = gradients.copy()
+    posed = gradients if in_place else gradients.copy()
     posed[..., turned, :, :] = gradients[..., turned, :, :] @ matrices_from_quaternions(
         rotations[turned])
     return posed

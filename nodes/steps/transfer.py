@@ -78,8 +78,8 @@ class Transfer(Node):
             # of the batch would cost as much memory traffic as solving it.
             batch = (gradients.matrices[first:first + FRAMES_PER_BATCH] if every_frame
                      else gradients.matrices[ids])
-            if rotations is not None:
-                batch = posed_gradients(batch, rotations)
+            if rotations is not None:  # a taken batch is the node's own copy
+                batch = posed_gradients(batch, rotations, in_place=not every_frame)
             solved.append(solve(batch, ids, moved))
             ctx.progress(first + len(batch), len(chosen), "frames solved")
         return Animation(Mesh(system.reference, system.faces), np.concatenate(solved), fps)
