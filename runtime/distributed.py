@@ -46,7 +46,7 @@ from animsynth.runtime import scheduler
 from animsynth.runtime.cache import DiskCache, MemoryCache, open_disk_cache
 from animsynth.runtime.events import Callback, NodeFinished, NodeProgress, NodeStarted, Status
 from animsynth.runtime.executor import Execution, NodeState
-from animsynth.runtime.memory import prefer_small_pages
+from animsynth.runtime.memory import keep_freed_memory, prefer_small_pages
 from animsynth.runtime.resolver import Decision
 
 TOPIC = "animsynth-events"
@@ -142,6 +142,7 @@ def compute_task(graph: Graph, node_id: str, state: NodeState, reason: str,
     for module in plugins:
         importlib.import_module(module)
     prefer_small_pages()  # as the client's session does: huge pages made fresh arrays 2x slower
+    keep_freed_memory()
     worker = get_worker()
     with _worker_lock:
         memory = _worker_memory

@@ -43,7 +43,7 @@ from animsynth.runtime import scheduler
 from animsynth.runtime.cache import DiskCache, MemoryCache, Store, open_disk_cache
 from animsynth.runtime.events import Callback, RunRecorder, Status
 from animsynth.runtime.executor import Execution, NodeState
-from animsynth.runtime.memory import prefer_small_pages
+from animsynth.runtime.memory import keep_freed_memory, prefer_small_pages
 from animsynth.runtime.records import RunRecords
 from animsynth.runtime.resolver import Decision, Resolver, not_kept_reason
 
@@ -114,6 +114,7 @@ class Session:
                  callbacks: Iterable[Callback] = (), name: str | None = None,
                  backend: Backend | None = None) -> None:
         prefer_small_pages()
+        keep_freed_memory()
         self.graph = graph
         self.backend: Backend = backend or Execution
         self.memory = MemoryCache(memory_bytes)

@@ -83,3 +83,25 @@ def test_without_mkl_every_system_goes_to_superlu(monkeypatch):
         assert np.linalg.norm(matrix @ solver.solve(np.ones(400)) - 1) < 1e-8
     finally:
         linalg.pardiso_solver_class.cache_clear()
+
+
+@pytest.mark.parametrize("backend", ["superlu", pytest.param("pardiso", marks=needs_pardiso)])
+def test_diagonal_shifts_factor_the_same_matrices_as_their_sums(monkeypatch, backend):
+    if backend == "pardiso":
+        monkeypatch.setattr(linalg, "PARDISO_FROM", 0)
+    # L^T L of a grid, with one vertex that no equation mentions (an empty row).
+    base = sp.block_diag([grid_system(15, 0), sp.csr_matrix((1, 1))], format="csr")
+    n = base.shape[0]
+    shifts = linalg.DiagonalShifts(base)
+    rhs = np.random.default_rng(3).normal(size=(n, 3))
+    for seed in range(3):
+        diagonal = np.random.default_rng(seed).uniform(0.5, 50.0, n)
+        solver = shifts.factor(diagonal)
+        assert solver.backend == backend and solver is shifts.solver
+        expected = linalg._superlu(base + sp.diags(diagonal)).solve(rhs)
+        assert np.abs(solver.solve(rhs) - expected).max() < 1e-9 * np.abs(expected).max()
+    if backend == "superlu":  # the very matrix of the sum: the same factor, bit for bit
+        assert np.array_equal(solver.solve(rhs), expected)
+    with pytest.raises(InvalidInput, match="cannot be"):
+        diagonal[-1] = 0.0  # the empty row left unheld
+        shifts.factor(diagonal).solve(rhs)

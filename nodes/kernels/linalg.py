@@ -53,6 +53,7 @@ class SPDSolver:
     Parameters
     ----------
     matrix : (n, n) scipy.sparse matrix, symmetric positive definite
+    upper : its upper triangle, as for :meth:`refactor`
 
     Raises
     ------
@@ -68,14 +69,14 @@ class SPDSolver:
 
     factored = 0
 
-    def __init__(self, matrix: sp.spmatrix) -> None:
+    def __init__(self, matrix: sp.spmatrix, upper: sp.csr_matrix | None = None) -> None:
         self.n = int(matrix.shape[0])
         pardiso = pardiso_solver_class() if self.n >= PARDISO_FROM else None
         self.backend = "superlu" if pardiso is None else "pardiso"
         self._factor = None if pardiso is None else _PardisoCholesky(pardiso)
-        self.refactor(matrix)
+        self.refactor(matrix, upper)
 
-    def refactor(self, matrix: sp.spmatrix) -> None:
+    def refactor(self, matrix: sp.spmatrix, upper: sp.csr_matrix | None = None) -> None:
         """Factor another matrix of the same size in place of this one.
 
         PARDISO reuses its analysis (the fill-reducing ordering, 60% of a
@@ -85,10 +86,13 @@ class SPDSolver:
         Parameters
         ----------
         matrix : (n, n) scipy.sparse matrix, symmetric positive definite
+        upper : (n, n) scipy.sparse.csr_matrix, the upper triangle of ``matrix``
+            with sorted indices, where the caller has it (:class:`DiagonalShifts`);
+            by default taken from ``matrix``
         """
         SPDSolver.factored += 1
         if self.backend == "pardiso":
-            self._factor.factor(matrix)
+            self._factor.factor(_sorted_upper(matrix) if upper is None else upper)
         else:
             self._factor = _superlu(matrix)
 
@@ -121,6 +125,66 @@ def pardiso_solver_class() -> type | None:
     return PyPardisoSolver
 
 
+class DiagonalShifts:
+    """Factors of M + diag(d): one sparse symmetric M, one diagonal d after another.
+
+    The warp's least squares meshes (Eq. 4) change only the diagonal of their
+    normal equations, the weights of their constraints. The sum with a
+    diagonal, the upper triangle PARDISO reads and its sorting are the same
+    work for every d; here they are done once, for M's pattern with every
+    diagonal entry stored, and a new d is a copy of M's values with d added at
+    known places (0.07 s instead of 0.9 s at a million triangles, eleven times
+    over in the surface fit). The entries are the sum's exactly, so the
+    factors are those of :class:`SPDSolver` given M + diag(d).
+
+    Parameters
+    ----------
+    matrix : (n, n) scipy.sparse matrix, symmetric; M + diag(d) must be
+        positive definite for the diagonals given to :meth:`factor`
+    """
+
+    def __init__(self, matrix: sp.spmatrix) -> None:
+        base = sp.csr_matrix(matrix)
+        n = base.shape[0]
+        # Adding the identity stores every diagonal entry; its values are then set back.
+        self._matrix = (base + sp.identity(n, format="csr")).tocsr()
+        self._matrix.sort_indices()
+        rows = np.repeat(np.arange(n), np.diff(self._matrix.indptr))
+        self._diagonal_at = np.flatnonzero(self._matrix.indices == rows)
+        self._matrix.data[self._diagonal_at] = base.diagonal()
+        upper = self._matrix.indices >= rows
+        self._upper_at = np.flatnonzero(upper)
+        self._upper_indptr = np.concatenate([[0], np.cumsum(np.bincount(rows[upper], minlength=n))])
+        self._upper_indices = self._matrix.indices[upper]
+        self.solver: SPDSolver | None = None
+
+    def factor(self, diagonal: np.ndarray) -> SPDSolver:
+        """The solver of M + diag(``diagonal``) ((n,) float array), reusing the one before.
+
+        Raises
+        ------
+        InvalidInput
+            the matrix is singular.
+        """
+        values = self._matrix.data.copy()
+        values[self._diagonal_at] += diagonal
+        shape = self._matrix.shape
+        matrix = sp.csr_matrix((values, self._matrix.indices, self._matrix.indptr), shape)
+        upper = sp.csr_matrix((values[self._upper_at], self._upper_indices, self._upper_indptr),
+                              shape)
+        if self.solver is None:
+            self.solver = SPDSolver(matrix, upper)
+        else:
+            self.solver.refactor(matrix, upper)
+        return self.solver
+
+
+def _sorted_upper(matrix: sp.spmatrix) -> sp.csr_matrix:
+    upper = sp.triu(matrix, format="csr")
+    upper.sort_indices()
+    return upper
+
+
 def _superlu(matrix: sp.spmatrix):
     from scipy.sparse.linalg import splu
 
@@ -150,9 +214,8 @@ class _PardisoCholesky:
         self._solver = solver_class(mtype=PARDISO_SPD)
         self._upper = None
 
-    def factor(self, matrix: sp.spmatrix) -> None:
-        upper = sp.triu(matrix, format="csr")
-        upper.sort_indices()
+    def factor(self, upper: sp.csr_matrix) -> None:
+        """Factor the matrix of this upper triangle (CSR, sorted indices)."""
         same_pattern = (self._upper is not None and np.array_equal(upper.indptr, self._upper.indptr)
                         and np.array_equal(upper.indices, self._upper.indices))
         phases = (self.NUMERIC,) if same_pattern else (self.ANALYSIS, self.NUMERIC)

@@ -35,7 +35,7 @@ from scipy.sparse.csgraph import connected_components
 
 from animsynth.nodes.kernels.errors import InvalidInput
 from animsynth.nodes.kernels.gradients import degenerate_faces
-from animsynth.nodes.kernels.linalg import SPDSolver
+from animsynth.nodes.kernels.linalg import DiagonalShifts
 from animsynth.nodes.kernels.mesh import (
     bounding_box_diagonal,
     check_mesh,
@@ -183,7 +183,7 @@ class LeastSquaresMesh:
     for meshes of any size). L and L^T L are built once; every set of
     constraints changes only the diagonal of the normal equations, so their
     sparsity pattern stays and a big system's factorization reuses its
-    analysis (:meth:`SPDSolver.refactor`): the surface fit's eleven solves
+    analysis (:class:`~animsynth.nodes.kernels.linalg.DiagonalShifts`): the surface fit's eleven solves
     at a million triangles.
 
     Vertices that no usable face references have no Laplacian row or column;
@@ -210,11 +210,10 @@ class LeastSquaresMesh:
             raise InvalidInput(f"unit length {self.unit} must be positive and finite")
         self.vertices, self.faces = vertices, faces
         self.laplacian = mean_value_laplacian(vertices / self.diagonal, faces)
-        self.normal_matrix = (self.laplacian.T @ self.laplacian).tocsc()
+        self._normal_equations = DiagonalShifts(self.laplacian.T @ self.laplacian)
         # Rows and columns of L are non-empty for exactly the vertices of usable faces.
         self.connected = np.diff(self.laplacian.indptr) > 0
         self.parts = connected_components(self.laplacian, directed=False)[1]
-        self._solver: SPDSolver | None = None
 
     def solve(
         self, constrained: np.ndarray, positions: np.ndarray, weight: float | np.ndarray = MARKER_WEIGHT
@@ -240,15 +239,11 @@ class LeastSquaresMesh:
         isolated = ~self.connected & (pull == 0)
         _reject_unconstrained_parts(self.parts, self.connected, pull > 0)
 
-        matrix = self.normal_matrix + sp.diags(pull + isolated)
-        if self._solver is None:
-            self._solver = SPDSolver(matrix)
-        else:
-            self._solver.refactor(matrix)
+        solver = self._normal_equations.factor(pull + isolated)
         rhs = np.zeros((n, 3))
         np.add.at(rhs, constrained, weight[:, None] * positions / self.unit)
         rhs[isolated] = self.vertices[isolated] / self.diagonal
-        return self._solver.solve(rhs) * self.unit
+        return solver.solve(rhs) * self.unit
 
 
 def _reject_unconstrained_parts(part: np.ndarray, connected: np.ndarray, held: np.ndarray) -> None:
@@ -355,7 +350,7 @@ def fit_to_surface(
     fitted = np.asarray(source_warped, dtype=np.float64)
     for closeness in schedule:
         normals = vertex_normals(fitted, source.faces)
-        _, candidates = tree.query(fitted, k=min(FIT_CANDIDATES, len(target_warped)))
+        _, candidates = tree.query(fitted, k=min(FIT_CANDIDATES, len(target_warped)), workers=-1)
         candidates = candidates.reshape(n, -1)
         facing = np.einsum("ij,ikj->ik", normals, target_normals[candidates]) > 0
         matched = facing.any(axis=1)
