@@ -53,7 +53,7 @@ def prefer_small_pages() -> bool:
 _M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_THRESHOLD = -1, -2, -3
 # Blocks from this size up get a mapping of their own (the largest threshold glibc's
 # default would ever adapt to, fixed from the start instead of learnt).
-OWN_MAPPING_FROM = 256 << 20
+OWN_MAPPING_FROM = 32 << 20
 # Free memory kept at the top of the heap before it is handed back, and the margin
 # the heap grows by: a few of the arrays below OWN_MAPPING_FROM.
 KEPT_FREE = 1 << 30

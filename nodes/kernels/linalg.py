@@ -35,6 +35,14 @@ PARDISO_FROM = 100_000
 # PARDISO's matrix type for real symmetric positive definite: a Cholesky
 # factorization of the upper triangle.
 PARDISO_SPD = 2
+# PARDISO's iparm, by MKL's 0-based numbers: 0 -> 1 uses these instead of every
+# default; 1 -> 2 orders by METIS's nested dissection (the default, sequential:
+# the same factor in every run); 23 -> 1 factors in two levels. Measured on the
+# warp's system at a million triangles: its triangular solves of 3 right-hand
+# sides take 0.19 s instead of 0.7-1.0 s, thirteen solves a warp; the numeric
+# factorization is as fast (1.2-1.5 s) and the analysis, done twice, about 1 s
+# slower. The other entries stay 0, their defaults for this matrix type.
+PARDISO_SETTINGS = {0: 1, 1: 2, 23: 1}
 
 
 class SPDSolver:
@@ -212,6 +220,8 @@ class _PardisoCholesky:
 
         self._errors = (PyPardisoError, ValueError)
         self._solver = solver_class(mtype=PARDISO_SPD)
+        for index, value in PARDISO_SETTINGS.items():
+            self._solver.iparm[index] = value
         self._upper = None
 
     def factor(self, upper: sp.csr_matrix) -> None:

@@ -31,6 +31,7 @@ from __future__ import annotations
 import numpy as np
 
 from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.parallel import threaded_blocks
 
 # Below this, det D / |D|_F^3 is too close to singular (or negative) for the
 # Newton iteration; such matrices are decomposed by the SVD.
@@ -282,11 +283,13 @@ def polar_rotations(matrices: np.ndarray) -> np.ndarray:
     matrices = np.asarray(matrices, dtype=np.float64)
     flat = matrices.reshape(-1, 3, 3)
     rotations = np.empty((len(flat), 4))
-    # In chunks: the conversions' temporaries for all frames of a large mesh
-    # at once would take gigabytes and run several times slower.
-    for start in range(0, len(flat), _POLAR_CHUNK):
-        chunk = slice(start, start + _POLAR_CHUNK)
+
+    # In chunks, on every core: the conversions' temporaries for all frames of a
+    # large mesh at once would take gigabytes and run several times slower.
+    def rotate(chunk: slice) -> None:
         rotations[chunk] = quaternions_from_matrices(nearest_rotations(flat[chunk]))
+
+    threaded_blocks(rotate, len(flat), _POLAR_CHUNK)
     return rotations.reshape(matrices.shape[:-2] + (4,))
 
 
