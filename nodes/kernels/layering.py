@@ -122,19 +122,26 @@ _BLOCK_MATRICES = 12_288
 _COPIED_FRAMES = 4
 
 
-def _output_matrices(base: PolarGradients) -> np.ndarray:
-    """A writable C-ordered copy of the base's matrices, to be overwritten where a layer applies.
+def _output_matrices(base: PolarGradients, layer: PolarGradients | None = None,
+                     taken: np.ndarray | None = None) -> np.ndarray:
+    """A writable C-ordered copy of the base's matrices, to be overwritten where a layer
+    applies; with ``layer``, its matrices at the faces ``taken`` ((j,) int) instead.
 
     The order is asked for because the base may be the rest pose's broadcast
     identity, whose plain copy keeps a layout that is not C-contiguous; such
     an array is copied again by everything that reads it flat (hashing, the
     transfer), 0.3 s a scribble change at Elephant size. Frames are copied on
-    every core: at Elephant size (290 MB) 0.048 s against 0.072 s on one.
+    every core: at Elephant size (290 MB) 0.048 s against 0.072 s on one. The
+    layer's faces are copied in the same blocks of frames, while they are in
+    cache, instead of through a gathered copy of all frames (12,000 faces of
+    weight 1, 41 MB, at Elephant size).
     """
     out = np.empty(base.matrices.shape)
 
     def copy(frames: slice) -> None:
         out[frames] = base.matrices[frames]
+        if layer is not None:
+            out[frames, taken] = layer.matrices[frames, taken]
 
     threaded_blocks(copy, base.n_frames, _COPIED_FRAMES)
     return out
@@ -190,8 +197,7 @@ def blend_gradients(
     weights = _check_weights(weights, base.n_faces)
     full = np.flatnonzero(weights == 1)
     mixed = np.flatnonzero((weights > 0) & (weights < 1))
-    matrices = _output_matrices(base)
-    matrices[:, full] = layer.matrices[:, full]
+    matrices = _output_matrices(base, layer, full)
     if len(mixed) and base.is_rest_pose():
         def interpolate(block: slice) -> None:
             # Gathered, interpolated and stored a block at a time, in cache.
