@@ -447,6 +447,34 @@ def test_the_engine_asks_numpy_for_ordinary_pages_unless_the_user_chose(monkeypa
     assert prefer_small_pages() is True
 
 
+def test_malloc_keeps_freed_memory_unless_the_user_chose(monkeypatch):
+    import ctypes
+    import sys
+
+    from animsynth.runtime import memory
+
+    for name in memory.MALLOC_VARIABLES:
+        monkeypatch.delenv(name, raising=False)
+    calls = []
+    monkeypatch.setattr(ctypes, "CDLL", lambda name: type("libc", (), {
+        "mallopt": staticmethod(lambda option, value: calls.append((option, value)) or 1)}))
+    assert memory.keep_freed_memory() is True
+    assert dict(calls) == {-3: memory.OWN_MAPPING_FROM, -1: memory.KEPT_FREE,
+                           -2: memory.GROWTH_MARGIN}
+    calls.clear()
+    monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "65536")  # Dask's nanny sets this one
+    assert memory.keep_freed_memory() is False and calls == []
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_")
+    # A C library without mallopt (macOS, musl builds without it): nothing changes.
+    monkeypatch.setattr(ctypes, "CDLL", lambda name: object())
+    assert memory.keep_freed_memory() is False
+    if sys.platform.startswith("linux"):
+        monkeypatch.undo()
+        for name in memory.MALLOC_VARIABLES:
+            monkeypatch.delenv(name, raising=False)
+        assert memory.keep_freed_memory() is True  # glibc takes every setting
+
+
 def test_a_saved_graph_file_has_the_permissions_the_umask_gives(tmp_path):
     import os
     import stat

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from animsynth.nodes.kernels.mesh import edge_face_incidence, face_areas, half_edges, vertex_components
+from animsynth.nodes.kernels.parallel import threaded_blocks
 
 # Marching-cubes vertices stay at least this fraction of a grid edge away
 # from the edge's ends (see the module docstring).
@@ -48,6 +49,8 @@ COUNT_TOLERANCE = 0.04
 GRID_PADDING = 3
 # Value of grid points no bone box covers: outside and far away.
 FAR = np.float32(1e6)
+# Slabs each cone's box is cut into along x, merged on the cores as they come free.
+_SLABS = 8
 
 
 @dataclass(frozen=True, eq=False)
@@ -243,12 +246,24 @@ def union_field(cones: RoundCones, grid: Grid) -> np.ndarray:
     last = np.clip(last, 0, np.array(grid.shape) - 1)
     for b in range(cones.n_cones):
         box = tuple(slice(first[b, a], last[b, a] + 1) for a in range(3))
-        xs, ys, zs = (grid.origin[a] + grid.spacing * np.arange(first[b, a], last[b, a] + 1)
-                      for a in range(3))
-        distance = _box_distances(cones.subset(slice(b, b + 1)), xs, ys, zs)
-        field[box] = smooth_minimum(field[box].astype(np.float64), distance,
-                                    float(cones.blends[b]))
+        _merge_cone(field, box, cones.subset(slice(b, b + 1)), float(cones.blends[b]),
+                    *(grid.origin[a] + grid.spacing * np.arange(first[b, a], last[b, a] + 1)
+                      for a in range(3)))
     return field
+
+
+def _merge_cone(field: np.ndarray, box: tuple[slice, slice, slice], cone: RoundCones,
+                blend: float, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray) -> None:
+    """The smooth minimum of ``field[box]`` and one cone's distances at the box's points
+    (coordinates ``xs``, ``ys``, ``zs``), in place. It is taken point by point, so
+    slabs of the box along x are merged on every core at once."""
+    def merge(slab: slice) -> None:
+        rows = (slice(box[0].start + slab.start, box[0].start + min(slab.stop, len(xs))),
+                *box[1:])
+        distance = _box_distances(cone, xs[slab], ys, zs)
+        field[rows] = smooth_minimum(field[rows].astype(np.float64), distance, blend)
+
+    threaded_blocks(merge, len(xs), -(-len(xs) // _SLABS))
 
 
 def vertices_off_grid_corners(grid_vertices: np.ndarray, margin: float = CORNER_MARGIN) -> np.ndarray:
