@@ -27,6 +27,9 @@ if TYPE_CHECKING:  # transfer imports this module for posed_gradients
 # How far from orthonormal (max entry of V^T V - I, |det V - 1|) a view
 # rotation may be before it is rejected as not a rotation.
 _VIEW_TOLERANCE = 1e-6
+# Turned faces multiplied at a time: a frame's 30,000 faces of a pose edit's part
+# took 6.7 ms at once (the copy of the frame included), 4.2 ms so.
+_CACHED_FACES = 8192
 
 
 def pose_rotations(
@@ -121,10 +124,13 @@ def posed_gradients(gradients: np.ndarray, rotations: np.ndarray,
             f"({gradients.shape[-3]}, 4) to match the gradients' faces"
         )
     # Only faces that turn are multiplied; a pose edit turns a part, not the mesh.
+    # A block of them at a time, gathered, multiplied and stored while in cache.
     turned = turned_faces(rotations)
     posed = gradients if in_place else gradients.copy()
-    posed[..., turned, :, :] = gradients[..., turned, :, :] @ matrices_from_quaternions(
-        rotations[turned])
+    for start in range(0, len(turned), _CACHED_FACES):
+        faces = turned[start:start + _CACHED_FACES]
+        posed[..., faces, :, :] = gradients[..., faces, :, :] @ matrices_from_quaternions(
+            rotations[faces])
     return posed
 
 
