@@ -12,15 +12,17 @@ got faster too. So the engine turns the request off, unless the user chose
 with NumPy's own ``NUMPY_MADVISE_HUGEPAGE`` variable.
 
 Freed memory is kept for the next array (:func:`keep_freed_memory`). glibc's
-malloc by default hands blocks from 128 kB up to the system one by one, and
-trims the heap whenever 128 kB at its top are free, so every big temporary
-is a fresh mapping whose pages fault in one at a time; on the virtual
-machines of the bench a page fault is expensive. Measured there, quiet: the
-first mean-value Laplacian of a million-triangle mesh took 6.9 s, 6.8 s of
-it in the kernel, against 1.0 s with the settings below; the million size's
-cold run went from 190 s to 138 s (kernel time 77 s -> 32 s). Blocks from
+malloc by default gives blocks from 128 kB up mappings of their own (a
+threshold it raises only as it sees such blocks freed) and trims the heap
+whenever 128 kB at its top are free, so big temporaries are fresh memory
+whose pages fault in one at a time; on the virtual machines of the bench a
+page fault is expensive. Measured there, quiet: the first mean-value
+Laplacian of a million-triangle mesh took 6.9 s, 6.8 s of it in the kernel,
+against 1.0 s with the settings below; the million size's cold run went
+from 190 s to 145 s (kernel time 77 s -> 56 s). Blocks from
 :data:`OWN_MAPPING_FROM` up still come from and go back to the system at
-once, so the largest arrays, which make the peak, do not linger.
+once, so the largest arrays, which make the peak, do not linger: keeping
+blocks up to 1 GB as well gave 138 s, but a peak of 7.7 GB instead of 6.7.
 """
 
 from __future__ import annotations
