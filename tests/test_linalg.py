@@ -62,13 +62,17 @@ def test_refactoring_reuses_the_analysis_only_for_the_same_pattern(monkeypatch):
 
 
 @pytest.mark.parametrize("backend", ["superlu", pytest.param("pardiso", marks=needs_pardiso)])
+@pytest.mark.filterwarnings("error::pytest.PytestUnraisableExceptionWarning")
 def test_an_unconstrained_system_is_refused(monkeypatch, backend):
+    import gc
+
     if backend == "pardiso":
         monkeypatch.setattr(linalg, "PARDISO_FROM", 0)
     # A vertex that no equation mentions: an empty row and column.
     singular = sp.block_diag([grid_system(12, 3), sp.csc_matrix((1, 1))], format="csc")
     with pytest.raises(InvalidInput, match="cannot be"):
         linalg.SPDSolver(singular).solve(np.ones(singular.shape[0]))
+    gc.collect()  # the failed solver is released here, quietly (no "exception ignored")
 
 
 def test_without_mkl_every_system_goes_to_superlu(monkeypatch):
@@ -87,8 +91,12 @@ def test_without_mkl_every_system_goes_to_superlu(monkeypatch):
 
 @pytest.mark.parametrize("backend", ["superlu", pytest.param("pardiso", marks=needs_pardiso)])
 def test_diagonal_shifts_factor_the_same_matrices_as_their_sums(monkeypatch, backend):
+    phases = []
     if backend == "pardiso":
         monkeypatch.setattr(linalg, "PARDISO_FROM", 0)
+        call = linalg._PardisoCholesky._call
+        monkeypatch.setattr(linalg._PardisoCholesky, "_call",
+                            lambda self, phase, rhs: phases.append(phase) or call(self, phase, rhs))
     # L^T L of a grid, with one vertex that no equation mentions (an empty row).
     base = sp.block_diag([grid_system(15, 0), sp.csr_matrix((1, 1))], format="csr")
     n = base.shape[0]
@@ -102,6 +110,9 @@ def test_diagonal_shifts_factor_the_same_matrices_as_their_sums(monkeypatch, bac
         assert np.abs(solver.solve(rhs) - expected).max() < 1e-9 * np.abs(expected).max()
     if backend == "superlu":  # the very matrix of the sum: the same factor, bit for bit
         assert np.array_equal(solver.solve(rhs), expected)
+    else:  # one pattern: PARDISO analysed it once for the three factorizations
+        assert phases.count(linalg._PardisoCholesky.ANALYSIS) == 1
+        assert phases.count(linalg._PardisoCholesky.NUMERIC) == 3
     with pytest.raises(InvalidInput, match="cannot be"):
         diagonal[-1] = 0.0  # the empty row left unheld
         shifts.factor(diagonal).solve(rhs)

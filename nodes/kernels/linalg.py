@@ -251,5 +251,10 @@ class _PardisoCholesky:
         return self._solver._call_pardiso(self._upper, rhs)
 
     def __del__(self) -> None:
-        # PARDISO keeps its factor in MKL's memory, not in Python's: release it.
-        self._solver.free_memory(everything=True)
+        # PARDISO keeps its factor in MKL's memory, not in Python's: release it. After a
+        # failed two-level factorization PARDISO reports an error here too (-2), which
+        # would only reach the user as an "exception ignored" trace.
+        try:
+            self._solver.free_memory(everything=True)
+        except self._errors:
+            pass
