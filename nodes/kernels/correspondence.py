@@ -62,6 +62,7 @@ from animsynth.nodes.kernels.mesh import (
     face_normals,
     point_tree,
 )
+from animsynth.nodes.kernels.parallel import threaded_blocks
 from animsynth.nodes.kernels.rotations import polar_rotations
 
 RADIUS = 0.02
@@ -364,11 +365,17 @@ def map_polar_gradients(correspondence: sp.csr_matrix, gradients: PolarGradients
     rotations = np.empty((gradients.n_frames, csr.shape[0], 4))
     matrices[:, single] = gradients.matrices[:, source]
     rotations[:, single] = gradients.polar_at(source)[0]
-    # Frame by frame, so that no temporary is the size of the whole field.
+
+    # Frame by frame, so that no temporary is the size of the whole field; the
+    # averages of frames on every core (sparse products release the GIL), the
+    # rotations' chunks of a frame on every core (polar_rotations).
+    def average(frames: slice) -> None:
+        for frame in range(gradients.n_frames)[frames]:
+            matrices[frame, averaged] = map_face_field(mean, gradients.matrices[frame])
+
+    threaded_blocks(average, gradients.n_frames, 1)
     for frame in range(gradients.n_frames):
-        averages = map_face_field(mean, gradients.matrices[frame])
-        matrices[frame, averaged] = averages
-        rotations[frame, averaged] = polar_rotations(averages)
+        rotations[frame, averaged] = polar_rotations(matrices[frame, averaged])
     return PolarGradients(matrices, rotations)
 
 
