@@ -116,3 +116,47 @@ def test_diagonal_shifts_factor_the_same_matrices_as_their_sums(monkeypatch, bac
     with pytest.raises(InvalidInput, match="cannot be"):
         diagonal[-1] = 0.0  # the empty row left unheld
         shifts.factor(diagonal).solve(rhs)
+
+
+@needs_pardiso
+def test_a_matrix_pardiso_refuses_goes_to_superlu_and_the_next_back_to_pardiso(monkeypatch):
+    monkeypatch.setattr(linalg, "PARDISO_FROM", 0)
+    factor = linalg._PardisoCholesky.factor
+    refused = grid_system(20, 5)
+
+    def refusing(self, upper):
+        if upper.nnz == sp.triu(refused).nnz and np.allclose(upper.diagonal(), refused.diagonal()):
+            raise InvalidInput("sparse system cannot be factored (PARDISO: error -4)")
+        factor(self, upper)
+
+    monkeypatch.setattr(linalg._PardisoCholesky, "factor", refusing)
+    solver = linalg.SPDSolver(refused)
+    assert solver.backend == "superlu"
+    assert np.linalg.norm(refused @ solver.solve(np.ones(400)) - 1) < 1e-8
+    accepted = refused + sp.identity(400)
+    solver.refactor(accepted)
+    assert solver.backend == "pardiso"
+    assert np.linalg.norm(accepted @ solver.solve(np.ones(400)) - 1) < 1e-8
+
+
+@pytest.mark.slow
+@needs_pardiso
+def test_the_elephants_ill_conditioned_fit_system_is_solved(monkeypatch):
+    # L^T L + I of Sumner's elephant (condition about 1e12), the surface fit's first
+    # step: PARDISO refuses it (error -4), SuperLU solves it.
+    from pathlib import Path
+
+    from animsynth.nodes.kernels.mesh import bounding_box_diagonal
+    from animsynth.nodes.kernels.warp import mean_value_laplacian
+
+    path = Path(__file__).resolve().parents[2] / "shared" / "data" / "gallop" / "elephant-gallop.npz"
+    if not path.is_file():
+        pytest.skip("the shared data are not beside the checkout")
+    elephant = np.load(path)
+    vertices, faces = elephant["reference"], elephant["faces"]
+    laplacian = mean_value_laplacian(vertices / bounding_box_diagonal(vertices), faces)
+    monkeypatch.setattr(linalg, "PARDISO_FROM", 0)
+    matrix = (laplacian.T @ laplacian + sp.identity(len(vertices))).tocsc()
+    solver = linalg.SPDSolver(matrix)
+    rhs = np.random.default_rng(4).normal(size=len(vertices))
+    assert np.linalg.norm(matrix @ solver.solve(rhs) - rhs) / np.linalg.norm(rhs) < 1e-6

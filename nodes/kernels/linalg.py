@@ -72,7 +72,8 @@ class SPDSolver:
     ----------
     factored : int, class attribute: how many matrices this process has factored,
         so that a test can tell a reused factorization from a new one
-    backend : str, "pardiso" or "superlu"
+    backend : str, "pardiso" or "superlu": the one of the last factorization. A
+        matrix PARDISO refuses goes to SuperLU; the next is offered to PARDISO again.
     """
 
     factored = 0
@@ -80,8 +81,7 @@ class SPDSolver:
     def __init__(self, matrix: sp.spmatrix, upper: sp.csr_matrix | None = None) -> None:
         self.n = int(matrix.shape[0])
         pardiso = pardiso_solver_class() if self.n >= PARDISO_FROM else None
-        self.backend = "superlu" if pardiso is None else "pardiso"
-        self._factor = None if pardiso is None else _PardisoCholesky(pardiso)
+        self._pardiso = None if pardiso is None else _PardisoCholesky(pardiso)
         self.refactor(matrix, upper)
 
     def refactor(self, matrix: sp.spmatrix, upper: sp.csr_matrix | None = None) -> None:
@@ -99,10 +99,19 @@ class SPDSolver:
             by default taken from ``matrix``
         """
         SPDSolver.factored += 1
-        if self.backend == "pardiso":
-            self._factor.factor(_sorted_upper(matrix) if upper is None else upper)
-        else:
-            self._factor = _superlu(matrix)
+        if self._pardiso is not None:
+            try:
+                self._pardiso.factor(_sorted_upper(matrix) if upper is None else upper)
+                self._factor, self.backend = self._pardiso, "pardiso"
+                return
+            except InvalidInput:
+                # PARDISO's Cholesky takes pivots that are tiny against the matrix's
+                # largest entries for zero (error -4): the Elephant's surface-fit system
+                # with closeness 1, condition about 1e12, with every iparm setting
+                # tried. SuperLU factors it; at a million triangles it is four times
+                # slower, not wrong. A singular system fails in SuperLU as well.
+                pass
+        self._factor, self.backend = _superlu(matrix), "superlu"
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """Solution x of A x = rhs.
