@@ -15,8 +15,12 @@ unknowns    SuperLU   MKL PARDISO (mtype 2)  residual (both)
 ==========  ========  ====================  ===================
 
 so systems from :data:`PARDISO_FROM` unknowns up go to PARDISO (through
-pypardiso, where MKL is installed: x86_64), smaller ones and every system
-where MKL is missing to SuperLU. cholespy took 42 s on the large one.
+pypardiso, where MKL is installed: x86_64), smaller ones, every system
+where MKL is missing and any system PARDISO refuses to SuperLU. cholespy
+took 42 s on the large one.
+
+:class:`DiagonalShifts` serves systems that differ only in their diagonal
+(the warp's surface fit), building the pattern they share once.
 """
 
 from __future__ import annotations
