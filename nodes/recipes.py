@@ -35,7 +35,7 @@ from animsynth.nodes.kernels.layering import (
     layer_mode,
     wrap_of,
 )
-from animsynth.nodes.kernels.pose import posed_gradients, posed_moved_faces
+from animsynth.nodes.kernels.pose import posed_gradients, posed_moved_faces, turned_faces
 from animsynth.nodes.kernels.transfer import frame_solver
 from animsynth.nodes.steps.correspondence import Correspondence, MapGradients
 from animsynth.nodes.steps.creatures import CreatureMarkersNode, CreatureNode
@@ -247,8 +247,9 @@ class FramePreview:
         optional = {port: value(inputs[port]) if port in inputs else None
                     for port in ("base", "source", "correspondence", "rotations")}
         if optional["rotations"] is not None:
-            gradients = posed_gradients(gradients, optional["rotations"])
-            moved = posed_moved_faces(moved, optional["rotations"])
+            turned = turned_faces(optional["rotations"])
+            gradients = posed_gradients(gradients, optional["rotations"], turned=turned)
+            moved = posed_moved_faces(moved, turned, len(optional["rotations"]))
         solve = frame_solver(value(inputs["system"]), n_frames, optional["base"], weights,
                              optional["source"], optional["correspondence"],
                              bool(self.transfer.params.get("root_motion", False)))

@@ -96,8 +96,8 @@ def pose_rotations(
     return rotations
 
 
-def posed_gradients(gradients: np.ndarray, rotations: np.ndarray,
-                    in_place: bool = False) -> np.ndarray:
+def posed_gradients(gradients: np.ndarray, rotations: np.ndarray, in_place: bool = False,
+                    turned: np.ndarray | None = None) -> np.ndarray:
     """The product M R of Eq. 6 for every face (and frame).
 
     Parameters
@@ -106,6 +106,8 @@ def posed_gradients(gradients: np.ndarray, rotations: np.ndarray,
     rotations : (m, 4) float array, R as unit quaternions w-x-y-z
     in_place : bool, write the product into ``gradients`` (a float64 array of the
         caller's own, such as frames just taken out of an animation) instead of a copy
+    turned : (t,) int array, :func:`turned_faces` of ``rotations``, where the caller
+        has them (a solve in batches, which also needs :func:`posed_moved_faces`)
 
     Returns
     -------
@@ -125,7 +127,7 @@ def posed_gradients(gradients: np.ndarray, rotations: np.ndarray,
         )
     # Only faces that turn are multiplied; a pose edit turns a part, not the mesh.
     # A block of them at a time, gathered, multiplied and stored while in cache.
-    turned = turned_faces(rotations)
+    turned = turned_faces(rotations) if turned is None else turned
     posed = gradients if in_place else gradients.copy()
     for start in range(0, len(turned), _CACHED_FACES):
         faces = turned[start:start + _CACHED_FACES]
@@ -142,14 +144,16 @@ def turned_faces(rotations: np.ndarray) -> np.ndarray:
     return np.flatnonzero((w != 1.0) | (x != 0.0) | (y != 0.0) | (z != 0.0))
 
 
-def posed_moved_faces(moved: np.ndarray | None, rotations: np.ndarray) -> np.ndarray | None:
+def posed_moved_faces(moved: np.ndarray | None, turned: np.ndarray,
+                      n_faces: int) -> np.ndarray | None:
     """The faces of :func:`posed_gradients` not at rest: those of the gradients
-    (``moved``, (p,) sorted int or None for any) and those the pose turns."""
+    (``moved``, (p,) sorted int or None for any) and those the pose turns (``turned``,
+    (t,) int from :func:`turned_faces`), among ``n_faces``."""
     if moved is None:
         return None
-    faces = np.zeros(len(rotations), dtype=bool)
+    faces = np.zeros(n_faces, dtype=bool)
     faces[moved] = True
-    faces[turned_faces(rotations)] = True
+    faces[turned] = True
     return np.flatnonzero(faces)
 
 

@@ -8,7 +8,7 @@ from animsynth.graph import In, Node, Out, Param, register
 from animsynth.nodes import types
 from animsynth.nodes.kernels.errors import InvalidInput
 from animsynth.nodes.kernels.mesh import Animation, Mesh
-from animsynth.nodes.kernels.pose import posed_gradients, posed_moved_faces
+from animsynth.nodes.kernels.pose import posed_gradients, posed_moved_faces, turned_faces
 from animsynth.nodes.kernels.transfer import FRAMES_PER_BATCH, DeformationTransfer, frame_solver
 
 
@@ -69,8 +69,9 @@ class Transfer(Node):
         solve = frame_solver(system, gradients.n_frames, base, weights, source, correspondence,
                              root_motion, ctx.warn)
         every_frame = frames is None
-        moved = gradients.moved if rotations is None else posed_moved_faces(gradients.moved,
-                                                                            rotations)
+        turned = None if rotations is None else turned_faces(rotations)
+        moved = gradients.moved if rotations is None else posed_moved_faces(
+            gradients.moved, turned, len(rotations))
         solved = []
         for first in range(0, len(chosen), FRAMES_PER_BATCH):
             ids = chosen[first:first + FRAMES_PER_BATCH]
@@ -79,7 +80,7 @@ class Transfer(Node):
             batch = (gradients.matrices[first:first + FRAMES_PER_BATCH] if every_frame
                      else gradients.matrices[ids])
             if rotations is not None:  # a taken batch is the node's own copy
-                batch = posed_gradients(batch, rotations, in_place=not every_frame)
+                batch = posed_gradients(batch, rotations, not every_frame, turned)
             solved.append(solve(batch, ids, moved))
             ctx.progress(first + len(batch), len(chosen), "frames solved")
         return Animation(Mesh(system.reference, system.faces), np.concatenate(solved), fps)
