@@ -40,7 +40,7 @@ import numpy as np
 from animsynth.nodes.kernels.errors import InvalidInput
 from animsynth.nodes.kernels.gradients import PolarGradients
 from animsynth.nodes.kernels.parallel import threaded_blocks
-from animsynth.nodes.kernels.rotations import matrices_from_quaternions, slerp
+from animsynth.nodes.kernels.rotations import matrices_from_quaternions, rotation_entries, slerp
 
 
 def _interpolated(start_rotations: np.ndarray, start_stretches: np.ndarray,
@@ -98,20 +98,34 @@ def _block_faces(n_frames: int) -> int:
 
 
 def _from_rest(rotations: np.ndarray, matrices: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """:func:`interpolated_from_rest` of one block of faces."""
-    w, axis = rotations[..., :1], rotations[..., 1:]
-    half = np.arctan2(np.sqrt(np.einsum("...i,...i->...", axis, axis))[..., None], w)
-    t = np.asarray(t, dtype=np.float64)[:, None]
+    """:func:`interpolated_from_rest` of one block of faces.
+
+    With R_t = R_(t-1) R, D_t = R_(t-1) ((1 - t) R + t D): one power of the
+    rotation (two sines and a cosine fewer than R_t and R_(t-1)), computed
+    on the matrices' entries as arrays of their own (structure of arrays),
+    which halves the time against products of (..., 3, 3) stacks.
+    """
+    w, x, y, z = np.moveaxis(rotations, -1, 0)
+    vector = np.sqrt(x * x + y * y + z * z)  # |q| sin(h), h half R's angle
+    length2 = w * w + vector * vector
+    half = np.arctan2(vector, w)
+    t = np.asarray(t, dtype=np.float64)
+    back = (t - 1.0) * half
+    # q^(t-1) = (cos((t-1) h), sin((t-1) h) v / (|q| sin(h))), with
+    # sin(u h) / sin(h) -> u as h -> 0.
     tiny = half < _TINY_HALF_ANGLE
-    sin_half = np.where(tiny, 1.0, np.sin(half))
-
-    def turned(u: np.ndarray) -> np.ndarray:
-        # q^u = (cos(u h), sin(u h) axis / |axis|), with sin(u h) / sin(h) -> u as h -> 0.
-        ratio = np.where(tiny, u, np.sin(u * half) / sin_half)
-        return matrices_from_quaternions(np.concatenate([np.cos(u * half), ratio * axis], -1))
-
-    forward, back = turned(t), turned(t - 1.0)
-    return (1.0 - t)[..., None] * forward + t[..., None] * (back @ matrices)
+    ratio = np.where(tiny, (t - 1.0) / np.sqrt(length2),
+                     np.sin(back) / np.where(tiny, 1.0, vector))
+    power = rotation_entries(np.cos(back), ratio * x, ratio * y, ratio * z, 2.0)
+    rotation = rotation_entries(w, x, y, z, 2.0 / length2)
+    mixed = [[(1.0 - t) * rotation[i][j] + t * matrices[..., i, j] for j in range(3)]
+             for i in range(3)]
+    out = np.empty(matrices.shape)
+    for i in range(3):
+        for j in range(3):
+            out[..., i, j] = (power[i][0] * mixed[0][j] + power[i][1] * mixed[1][j]
+                              + power[i][2] * mixed[2][j])
+    return out
 
 
 # Below this half angle (radians) a rotation's axis is numerical noise; its powers are

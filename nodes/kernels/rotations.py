@@ -81,22 +81,37 @@ def matrices_from_quaternions(quaternions: np.ndarray) -> np.ndarray:
 def _matrices_in_cache(q: np.ndarray) -> np.ndarray:
     """:func:`matrices_from_quaternions` of a few quaternions, (..., 4) float64."""
     w, x, y, z = np.moveaxis(q, -1, 0)
-    s = 2.0 / np.einsum("...i,...i->...", q, q)
+    entries = rotation_entries(w, x, y, z, 2.0 / np.einsum("...i,...i->...", q, q))
+    matrices = np.empty(q.shape[:-1] + (3, 3))
+    for i, row in enumerate(entries):
+        for j, entry in enumerate(row):
+            matrices[..., i, j] = entry
+    return matrices
+
+
+def rotation_entries(w: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray,
+                     s: np.ndarray | float) -> list[list[np.ndarray]]:
+    """The nine entries of the rotation matrices of quaternions given by their components.
+
+    For kernels that work on components (structure of arrays) rather than on
+    (..., 3, 3) stacks.
+
+    Parameters
+    ----------
+    w, x, y, z : (...) float arrays, the quaternions' components
+    s : (...) float array or float, 2 / |q|^2 (2 for unit quaternions)
+
+    Returns
+    -------
+    rows of (...) float arrays: ``entries[i][j]`` is entry (i, j) of every matrix
+    """
     xs, ys, zs = x * s, y * s, z * s
     wx, wy, wz = w * xs, w * ys, w * zs
     xx, xy, xz = x * xs, x * ys, x * zs
     yy, yz, zz = y * ys, y * zs, z * zs
-    matrices = np.empty(q.shape[:-1] + (3, 3))
-    matrices[..., 0, 0] = 1.0 - (yy + zz)
-    matrices[..., 0, 1] = xy - wz
-    matrices[..., 0, 2] = xz + wy
-    matrices[..., 1, 0] = xy + wz
-    matrices[..., 1, 1] = 1.0 - (xx + zz)
-    matrices[..., 1, 2] = yz - wx
-    matrices[..., 2, 0] = xz - wy
-    matrices[..., 2, 1] = yz + wx
-    matrices[..., 2, 2] = 1.0 - (xx + yy)
-    return matrices
+    return [[1.0 - (yy + zz), xy - wz, xz + wy],
+            [xy + wz, 1.0 - (xx + zz), yz - wx],
+            [xz - wy, yz + wx, 1.0 - (xx + yy)]]
 
 
 def quaternions_from_matrices(rotations: np.ndarray) -> np.ndarray:
