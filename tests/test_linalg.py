@@ -160,3 +160,35 @@ def test_the_elephants_ill_conditioned_fit_system_is_solved(monkeypatch):
     solver = linalg.SPDSolver(matrix)
     rhs = np.random.default_rng(4).normal(size=len(vertices))
     assert np.linalg.norm(matrix @ solver.solve(rhs) - rhs) / np.linalg.norm(rhs) < 1e-6
+
+
+def test_batch_cholesky_solves_every_row_with_either_factor(monkeypatch):
+    matrix = grid_system(30, 9)
+    rows = np.random.default_rng(5).normal(size=(7, matrix.shape[0]))
+    expected = linalg._superlu(matrix).solve(rows.T).T
+    solvers = [linalg.BatchCholesky(matrix)]
+    monkeypatch.setattr(linalg, "pardiso_solver_class", lambda: None)  # no MKL
+    solvers.append(linalg.BatchCholesky(matrix))
+    assert solvers[-1].backend == "cholespy"
+    for solver in solvers:
+        x = solver.solve_rows(rows)
+        assert x.shape == rows.shape
+        assert np.abs(x - expected).max() < 1e-9 * np.abs(expected).max()
+
+
+@needs_pardiso
+@pytest.mark.filterwarnings("error::pytest.PytestUnraisableExceptionWarning")
+def test_batch_cholesky_uses_pardiso_and_cholespy_where_it_refuses(monkeypatch):
+    import gc
+
+    matrix = grid_system(20, 5)
+    assert linalg.BatchCholesky(matrix).backend == "pardiso"
+
+    def refusing(self, upper):
+        raise InvalidInput("sparse system cannot be factored (PARDISO: error -4)")
+
+    monkeypatch.setattr(linalg._PardisoCholesky, "factor", refusing)
+    solver = linalg.BatchCholesky(matrix)
+    assert solver.backend == "cholespy"
+    assert np.linalg.norm(matrix @ solver.solve_rows(np.ones((1, 400)))[0] - 1) < 1e-8
+    gc.collect()  # the refused PARDISO solver is released quietly

@@ -83,13 +83,13 @@ def test_rotating_one_part_moves_it_and_not_the_far_side():
 
 def test_re_solving_pose_edits_reuses_the_factorization(monkeypatch):
     factorizations = []
-    real_solver = transfer.CholeskySolverD
+    real_solver = transfer.BatchCholesky
 
-    def counting_solver(*args):
-        factorizations.append(args[0])
-        return real_solver(*args)
+    def counting_solver(matrix):
+        factorizations.append(matrix.shape[0])
+        return real_solver(matrix)
 
-    monkeypatch.setattr(transfer, "CholeskySolverD", counting_solver)
+    monkeypatch.setattr(transfer, "BatchCholesky", counting_solver)
     mesh = capped_tube(n_along=8, n_around=8)
     solver = DeformationTransfer(mesh.vertices, mesh.faces)
     rest = np.broadcast_to(np.eye(3), (mesh.n_faces, 3, 3))

@@ -25,8 +25,12 @@ took 42 s on the large one.
 
 from __future__ import annotations
 
+import ctypes
 import functools
+import glob
 import os
+import sys
+import threading
 
 import numpy as np
 import scipy.sparse as sp
@@ -134,14 +138,24 @@ class SPDSolver:
 @functools.cache
 def pardiso_solver_class() -> type | None:
     """pypardiso's solver class, or None where pypardiso or MKL is not installed."""
+    if "PYPARDISO_MKL_RT" not in os.environ:
+        # MKL's wheel puts its runtime in the environment's lib folder. pypardiso looks
+        # there last, after ldconfig and a search of every file of the environment
+        # (0.75 s here, 1.3 s on a loaded machine); the variable is pypardiso's own.
+        for path in sorted(glob.glob(os.path.join(sys.prefix, "lib", "libmkl_rt.so*")), key=len):
+            try:
+                ctypes.CDLL(path)
+            except OSError:
+                continue
+            os.environ["PYPARDISO_MKL_RT"] = path
+            break
     try:
         from pypardiso import PyPardisoSolver
 
         found = PyPardisoSolver()  # finds and loads MKL's runtime library
     except (ImportError, OSError):
         return None
-    # Without this, every solver searches the whole environment for the library
-    # again (1.3 s each on a loaded machine); the variable is pypardiso's own.
+    # Without this, every solver searches for the library again.
     os.environ.setdefault("PYPARDISO_MKL_RT", found.libmkl._name)
     return PyPardisoSolver
 
@@ -220,22 +234,30 @@ def _superlu(matrix: sp.spmatrix):
 class _PardisoCholesky:
     """PARDISO's Cholesky of the upper triangle, by its phases.
 
-    pypardiso's own ``solve`` compares the matrix with the factored one at every
-    call and cannot keep an analysis for a new matrix; its binding of the phases
-    (``set_phase`` and ``_call_pardiso``, pinned by the dependency's version)
-    can.
+    MKL's ``pardiso`` is called through the entry point pypardiso loads (its
+    ``_mkl_pardiso``, ``pt`` and ``iparm``, pinned by the dependency's
+    version), not through pypardiso's ``solve``: that compares the matrix
+    with the factored one at every call and cannot keep an analysis for a
+    new matrix, and its ``_call_pardiso`` makes 1-based indices and a C-ordered
+    copy of the solution at every call (8 ms of a 21 ms solve of 48
+    right-hand sides at Elephant size). The indices are made here once per
+    pattern. A call releases the GIL (ctypes) while MKL works on its own
+    threads; a lock keeps two threads from using one factor at once.
     """
 
-    ANALYSIS, NUMERIC, SOLVE = 11, 22, 33
+    ANALYSIS, NUMERIC, SOLVE, RELEASE = 11, 22, 33, -1
 
     def __init__(self, solver_class: type) -> None:
         from pypardiso.pardiso_wrapper import PyPardisoError
 
+        self._error_class = PyPardisoError
         self._errors = (PyPardisoError, ValueError)
         self._solver = solver_class(mtype=PARDISO_SPD)
         for index, value in PARDISO_SETTINGS.items():
             self._solver.iparm[index] = value
         self._upper = None
+        self._one_based: tuple[np.ndarray, np.ndarray] | None = None
+        self._lock = threading.Lock()
 
     def factor(self, upper: sp.csr_matrix) -> None:
         """Factor the matrix of this upper triangle (CSR, sorted indices)."""
@@ -245,29 +267,126 @@ class _PardisoCholesky:
         self._upper = upper
         try:
             self._solver._check_A(upper)  # empty rows, index order, dtype
+            if not same_pattern:
+                self._one_based = ((upper.indptr + 1).astype(np.int32),
+                                   (upper.indices + 1).astype(np.int32))
             for phase in phases:
-                self._call(phase, np.zeros((upper.shape[0], 1)))
+                self._call(phase, np.zeros((upper.shape[0], 1), order="F"))
         except self._errors as error:
             self._upper = None  # the next matrix is analysed afresh
             raise InvalidInput(f"sparse system of size {upper.shape[0]} cannot be factored "
                                f"(PARDISO: {error})") from None
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """A^-1 rhs, (n,) or (n, r) -> the same shape, C-ordered."""
+        return np.ascontiguousarray(self.solve_columns(np.asfortranarray(rhs)))
+
+    def solve_columns(self, columns: np.ndarray) -> np.ndarray:
+        """A^-1 columns for a Fortran-ordered (n,) or (n, r) float64 array; so ordered."""
         try:
-            return self._call(self.SOLVE, np.asfortranarray(rhs))
+            return self._call(self.SOLVE, columns)
         except self._errors as error:
             raise InvalidInput(f"sparse system of size {self._upper.shape[0]} cannot be "
                                f"solved (PARDISO: {error})") from None
 
     def _call(self, phase: int, rhs: np.ndarray) -> np.ndarray:
-        self._solver.set_phase(phase)
-        return self._solver._call_pardiso(self._upper, rhs)
+        """One call of ``pardiso`` on the factored matrix; ``rhs`` Fortran-ordered."""
+        upper, (rows, columns) = self._upper, self._one_based
+        solution = np.empty_like(rhs)
+        self._pardiso(phase, upper.shape[0], upper.data, rows, columns, rhs, solution)
+        return solution
+
+    def _pardiso(self, phase: int, n: int, values: np.ndarray, rows: np.ndarray,
+                 columns: np.ndarray, rhs: np.ndarray, solution: np.ndarray) -> None:
+        solver, error = self._solver, ctypes.c_int32(0)
+
+        def pointer(array: np.ndarray, kind: type = ctypes.c_int32) -> ctypes.pointer:
+            return array.ctypes.data_as(ctypes.POINTER(kind))
+
+        def integer(value: int) -> ctypes.pointer:
+            return ctypes.byref(ctypes.c_int32(value))
+
+        with self._lock:
+            solver._mkl_pardiso(
+                pointer(solver.pt, solver._pt_type[0]), integer(1), integer(1),  # one matrix
+                integer(solver.mtype), integer(phase), integer(n),
+                pointer(values, ctypes.c_double), pointer(rows), pointer(columns),
+                pointer(solver.perm), integer(1 if rhs.ndim == 1 else rhs.shape[1]),
+                pointer(solver.iparm), integer(0),  # no messages
+                pointer(rhs, ctypes.c_double), pointer(solution, ctypes.c_double),
+                ctypes.byref(error))
+        if error.value != 0:
+            raise self._error_class(error.value)
 
     def __del__(self) -> None:
         # PARDISO keeps its factor in MKL's memory, not in Python's: release it. After a
-        # failed two-level factorization PARDISO reports an error here too (-2), which
-        # would only reach the user as an "exception ignored" trace.
+        # failed two-level factorization PARDISO reports an error here (-2), and at the
+        # interpreter's exit modules may be gone; either would only reach the user as
+        # an "exception ignored" trace.
         try:
-            self._solver.free_memory(everything=True)
-        except self._errors:
+            empty = np.zeros(0)
+            none = np.zeros(1, dtype=np.int32)
+            self._pardiso(self.RELEASE, 0, empty, none, none, empty, empty)
+        except Exception:
             pass
+
+
+class BatchCholesky:
+    """Cholesky factor of a sparse symmetric positive definite matrix, for solving many
+    right-hand sides at once.
+
+    The transfer (Eq. 6) solves three right-hand sides a frame, 48 frames
+    and more at a time. MKL PARDISO's triangular solves run on every core
+    and release the GIL; cholespy's run on one and hold it. On the
+    Elephant's transfer system (42,318 unknowns, this 2-core machine,
+    medians of 15): 48 right-hand sides in 21 ms against cholespy's 43 ms,
+    the three of one frame in 3.1 ms against 2.8 ms, one factorization in
+    0.14 s against 0.23 s. cholespy factors where MKL is missing and any
+    matrix PARDISO refuses (see :meth:`SPDSolver.refactor`).
+
+    Parameters
+    ----------
+    matrix : (n, n) scipy.sparse matrix, symmetric positive definite
+
+    Attributes
+    ----------
+    backend : str, "pardiso" or "cholespy"
+    """
+
+    def __init__(self, matrix: sp.spmatrix) -> None:
+        self.n = int(matrix.shape[0])
+        solver_class = pardiso_solver_class()
+        if solver_class is not None:
+            pardiso = _PardisoCholesky(solver_class)
+            try:
+                pardiso.factor(_sorted_upper(matrix))
+                self._factor, self.backend = pardiso, "pardiso"
+                return
+            except InvalidInput:
+                pass  # refused: cholespy factors it below
+        from cholespy import CholeskySolverD, MatrixType
+
+        system = sp.csc_matrix(matrix).sorted_indices()  # cholespy reads unsorted ones wrong
+        self._factor = CholeskySolverD(self.n, system.indptr.astype(np.int32),
+                                       system.indices.astype(np.int32), system.data,
+                                       MatrixType.CSC)
+        self.backend = "cholespy"
+
+    def solve_rows(self, rows: np.ndarray) -> np.ndarray:
+        """Solutions x of A x = b for every row b of ``rows``.
+
+        Parameters
+        ----------
+        rows : (r, n) float array, one right-hand side a row
+
+        Returns
+        -------
+        (r, n) float64 array; C-ordered with PARDISO (its columns are the rows)
+        """
+        rows = np.ascontiguousarray(rows, dtype=np.float64)
+        if self.backend == "pardiso":
+            return self._factor.solve_columns(rows.T).T
+        columns = np.ascontiguousarray(rows.T)
+        solution = np.empty_like(columns)
+        self._factor.solve(columns, solution)
+        return solution.T

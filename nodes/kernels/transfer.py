@@ -61,10 +61,10 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 import scipy.sparse as sp
-from cholespy import CholeskySolverD, MatrixType
 
 from animsynth.nodes.kernels.errors import InvalidInput
 from animsynth.nodes.kernels.gradients import degenerate_faces
+from animsynth.nodes.kernels.linalg import BatchCholesky
 from animsynth.nodes.kernels.mesh import (
     Animation,
     bounding_box_diagonal,
@@ -280,10 +280,10 @@ class _Factored:
         self._last_moved: tuple[np.ndarray, sp.csc_matrix | None, np.ndarray | None] | None = None
         rows = laplacian[free]
         self.coupling = rows[:, fixed].tocsr()
-        system = rows[:, free].tocsc()
-        self.factor = CholeskySolverD(len(free), system.indptr.astype(np.int32),
-                                      system.indices.astype(np.int32), system.data,
-                                      MatrixType.CSC)
+        # The free vertices next to a fixed one: the only right-hand sides it changes.
+        self._coupled = np.flatnonzero(np.diff(self.coupling.indptr))
+        self._coupled_rows = self.coupling[self._coupled]
+        self.factor = BatchCholesky(rows[:, free])
 
     def solve(self, gradients: np.ndarray, fixed_positions: np.ndarray,
               moved: np.ndarray | None = None) -> np.ndarray:
@@ -292,18 +292,16 @@ class _Factored:
         ``moved`` ((p,) int array, optional) lists the faces whose gradients
         may differ from the identity; the others must hold the identity.
         """
-        # Column 3 j + c of the right-hand sides is coordinate c of frame j, so
-        # that all frames are one batch for the factor.
+        # Row 3 j + c of the right-hand sides is coordinate c of frame j, so that
+        # all frames are one batch for the factor.
         k, free, c = len(gradients), len(self.free), len(self.fixed)
-        rhs = self._gradient_sides(gradients, moved)
-        held = fixed_positions.transpose(1, 0, 2).reshape(c, 3 * k)
-        rhs = rhs.reshape(free, 3 * k) - self.coupling @ held
-        solution = np.zeros_like(rhs)
-        self.factor.solve(rhs, solution)
-        return solution.reshape(free, k, 3).transpose(1, 0, 2)
+        rhs = self._gradient_sides(gradients, moved).reshape(3 * k, free)
+        held = fixed_positions.transpose(0, 2, 1).reshape(3 * k, c)
+        rhs[:, self._coupled] -= (self._coupled_rows @ held.T).T
+        return self.factor.solve_rows(rhs).reshape(k, 3, free).transpose(0, 2, 1)
 
     def _gradient_sides(self, gradients: np.ndarray, moved: np.ndarray | None) -> np.ndarray:
-        """G^T W M^T of every frame, (k, m, 3, 3) -> (f, k, 3), frames shared over threads
+        """G^T W M^T of every frame, (k, m, 3, 3) -> (k, 3, f), frames shared over threads
         (sparse products release the GIL).
 
         With few moved faces the sum runs over them alone, plus the rest pose's
@@ -317,7 +315,7 @@ class _Factored:
             gradients with NaN or Inf.
         """
         k, free = len(gradients), len(self.free)
-        rhs = np.empty((free, k, 3))
+        rhs = np.empty((k, 3, free))
         by_moved = None if moved is None else self._moved_operator(moved, k)
         operator, rest, faces = ((self.rhs_operator, 0.0, slice(None)) if by_moved is None
                                  else (*by_moved, moved))
@@ -327,7 +325,7 @@ class _Factored:
                 frame = gradients[j, faces].reshape(-1)
                 if not np.isfinite(frame).all():
                     raise InvalidInput("transfer: gradients contain NaN or Inf")
-                rhs[:, j] = (operator @ frame).reshape(free, 3) + rest
+                rhs[j] = (operator @ frame).reshape(3, free) + rest
 
         threaded_blocks(sides, k, 1)
         return rhs
@@ -335,7 +333,7 @@ class _Factored:
     def _moved_operator(self, moved: np.ndarray,
                         k: int) -> tuple[sp.csc_matrix, np.ndarray] | None:
         """The right-hand side operator's columns of the moved faces, (3 f, 9 p), and the
-        rest pose's share of the other faces, (f, 3), for a solve of ``k`` frames; None
+        rest pose's share of the other faces, (3, f), for a solve of ``k`` frames; None
         where the whole product is cheaper.
 
         It is: with more than :data:`_MOVED_SHARE` of the faces moved, and for fewer
@@ -356,15 +354,15 @@ class _Factored:
             self._by_column = self.rhs_operator.tocsc()
         operator = self._by_column[:, (9 * moved[:, None] + np.arange(9)).ravel()]
         moved_rest = operator @ np.tile(np.eye(3).ravel(), len(moved))
-        rest = self._rest() - moved_rest.reshape(len(self.free), 3)
+        rest = self._rest() - moved_rest.reshape(3, len(self.free))
         self._last_moved = (moved.copy(), operator, rest)
         return operator, rest
 
     def _rest(self) -> np.ndarray:
-        """(f, 3): G^T W of the identity on every face, the rest pose's right-hand side."""
+        """(3, f): G^T W of the identity on every face, the rest pose's right-hand side."""
         if self._rest_rhs is None:
             eye = np.broadcast_to(np.eye(3), (self.n_faces, 3, 3)).reshape(-1)
-            self._rest_rhs = (self.rhs_operator @ eye).reshape(len(self.free), 3)
+            self._rest_rhs = (self.rhs_operator @ eye).reshape(3, len(self.free))
         return self._rest_rhs
 
 
@@ -626,10 +624,8 @@ class DeformationTransfer:
             response = rings[:, self.anchors].toarray()
             for first in range(0, a, _ANCHOR_BATCH):
                 columns = slice(first, first + _ANCHOR_BATCH)
-                rhs = -system.coupling[:, columns].toarray()
-                moved = np.zeros_like(rhs)
-                system.factor.solve(np.ascontiguousarray(rhs), moved)
-                response[:, columns] += rings[:, system.free] @ moved
+                moved = system.factor.solve_rows(-system.coupling[:, columns].T.toarray())
+                response[:, columns] += rings[:, system.free] @ moved.T
             self._anchor_response = response
         return self._anchor_response
 
@@ -640,7 +636,8 @@ def _frame_layout(operator: sp.csr_matrix, n_faces: int) -> sp.csr_matrix:
     ``operator`` maps stacked N_f^T (row 3 f + i, column c holding N_f[c, i])
     to the right-hand side of coordinate c. The result maps the flat frame,
     entry 9 f + 3 c + i = M_f[c, i], to all three coordinates at once, row
-    3 r + c for unknown r: the same products without a transposed copy.
+    c r' + r for unknown r of r': the same products without a transposed copy,
+    each coordinate's right-hand side in one piece, as the factor solves them.
 
     Parameters
     ----------
@@ -653,7 +650,7 @@ def _frame_layout(operator: sp.csr_matrix, n_faces: int) -> sp.csr_matrix:
     """
     entries = operator.tocoo()
     face, column = np.divmod(entries.col, 3)
-    rows = np.concatenate([3 * entries.row + c for c in range(3)])
+    rows = np.concatenate([c * operator.shape[0] + entries.row for c in range(3)])
     cols = np.concatenate([9 * face + 3 * c + column for c in range(3)])
     return sp.csr_matrix((np.tile(entries.data, 3), (rows, cols)),
                          shape=(3 * operator.shape[0], 9 * n_faces))
