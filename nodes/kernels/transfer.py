@@ -88,6 +88,10 @@ _ANCHOR_BATCH = 64
 _MOVED_SHARE = 0.5
 # Frames from which the moved faces' operator pays for itself at its first use.
 _MOVED_FRAMES = 4
+# Frames of solved vertices put in place at a time, and the most runs of consecutive
+# free vertices written run by run (beyond, one indexed assignment a frame is faster).
+_WRITTEN_FRAMES = 4
+_MOST_RUNS = 64
 
 
 def gradient_operator(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
@@ -280,6 +284,7 @@ class _Factored:
         self._last_moved: tuple[np.ndarray, sp.csc_matrix | None, np.ndarray | None] | None = None
         rows = laplacian[free]
         self.coupling = rows[:, fixed].tocsr()
+        self._runs = _runs(free)
         # The free vertices next to a fixed one: the only right-hand sides it changes.
         self._coupled = np.flatnonzero(np.diff(self.coupling.indptr))
         self._coupled_rows = self.coupling[self._coupled]
@@ -287,7 +292,8 @@ class _Factored:
 
     def solve(self, gradients: np.ndarray, fixed_positions: np.ndarray,
               moved: np.ndarray | None = None) -> np.ndarray:
-        """Free vertices of every frame: (k, m, 3, 3) and (k, c, 3) -> (k, f, 3).
+        """Free vertices of every frame, coordinate by coordinate: (k, m, 3, 3) and
+        (k, c, 3) -> (k, 3, f); :meth:`write` puts them in place.
 
         ``moved`` ((p,) int array, optional) lists the faces whose gradients
         may differ from the identity; the others must hold the identity.
@@ -298,7 +304,26 @@ class _Factored:
         rhs = self._gradient_sides(gradients, moved).reshape(3 * k, free)
         held = fixed_positions.transpose(0, 2, 1).reshape(3 * k, c)
         rhs[:, self._coupled] -= (self._coupled_rows @ held.T).T
-        return self.factor.solve_rows(rhs).reshape(k, 3, free).transpose(0, 2, 1)
+        return self.factor.solve_rows(rhs).reshape(k, 3, free)
+
+    def write(self, frames: np.ndarray, solved: np.ndarray) -> None:
+        """``frames[:, free] = solved`` for (k, n, 3) frames and (k, 3, f) from :meth:`solve`.
+
+        Frame by frame on threads, and by runs of consecutive free vertices
+        where there are few (every vertex but the anchors): 12 ms for the
+        Elephant's 48 frames against 53 ms for one indexed, transposed
+        assignment.
+        """
+        def write(block: slice) -> None:
+            for j in range(len(frames))[block]:
+                values = solved[j].T
+                if self._runs is None:
+                    frames[j, self.free] = values
+                    continue
+                for first, start, count in self._runs:
+                    frames[j, first:first + count] = values[start:start + count]
+
+        threaded_blocks(write, len(frames), _WRITTEN_FRAMES)
 
     def _gradient_sides(self, gradients: np.ndarray, moved: np.ndarray | None) -> np.ndarray:
         """G^T W M^T of every frame, (k, m, 3, 3) -> (k, 3, f), frames shared over threads
@@ -306,8 +331,9 @@ class _Factored:
 
         With few moved faces the sum runs over them alone, plus the rest pose's
         share of the others (the identity's, the same in every frame); the
-        operator reads a frame's matrices as they are stored, so no whole
-        frame is copied. Each frame is checked for NaN and Inf as it is read.
+        operator reads a frame's matrices where they are stored, so nothing
+        is gathered or copied. A NaN or Inf that counts shows in the sums, so
+        those are checked.
 
         Raises
         ------
@@ -317,24 +343,23 @@ class _Factored:
         k, free = len(gradients), len(self.free)
         rhs = np.empty((k, 3, free))
         by_moved = None if moved is None else self._moved_operator(moved, k)
-        operator, rest, faces = ((self.rhs_operator, 0.0, slice(None)) if by_moved is None
-                                 else (*by_moved, moved))
+        operator, rest = (self.rhs_operator, 0.0) if by_moved is None else by_moved
 
         def sides(block: slice) -> None:
             for j in range(k)[block]:
-                frame = gradients[j, faces].reshape(-1)
-                if not np.isfinite(frame).all():
+                sums = operator @ gradients[j].reshape(-1)
+                if not np.isfinite(sums).all():
                     raise InvalidInput("transfer: gradients contain NaN or Inf")
-                rhs[j] = (operator @ frame).reshape(3, free) + rest
+                rhs[j] = sums.reshape(3, free) + rest
 
         threaded_blocks(sides, k, 1)
         return rhs
 
     def _moved_operator(self, moved: np.ndarray,
                         k: int) -> tuple[sp.csc_matrix, np.ndarray] | None:
-        """The right-hand side operator's columns of the moved faces, (3 f, 9 p), and the
-        rest pose's share of the other faces, (3, f), for a solve of ``k`` frames; None
-        where the whole product is cheaper.
+        """The right-hand side operator with the columns of the moved faces alone (the
+        others empty), (3 f, 9 m), and the rest pose's share of the other faces, (3, f),
+        for a solve of ``k`` frames; None where the whole product is cheaper.
 
         It is: with more than :data:`_MOVED_SHARE` of the faces moved, and for fewer
         than :data:`_MOVED_FRAMES` frames the first time a set of moved faces comes
@@ -352,9 +377,15 @@ class _Factored:
             return None
         if self._by_column is None:
             self._by_column = self.rhs_operator.tocsc()
-        operator = self._by_column[:, (9 * moved[:, None] + np.arange(9)).ravel()]
-        moved_rest = operator @ np.tile(np.eye(3).ravel(), len(moved))
+        columns = (9 * moved[:, None] + np.arange(9)).ravel()
+        kept = self._by_column[:, columns]
+        moved_rest = kept @ np.tile(np.eye(3).ravel(), len(moved))
         rest = self._rest() - moved_rest.reshape(3, len(self.free))
+        # The kept columns' entries in place, every other column empty.
+        counts = np.zeros(self._by_column.shape[1], dtype=np.int64)
+        counts[columns] = np.diff(kept.indptr)
+        operator = sp.csc_matrix((kept.data, kept.indices, np.concatenate([[0], np.cumsum(counts)])),
+                                 shape=self._by_column.shape)
         self._last_moved = (moved.copy(), operator, rest)
         return operator, rest
 
@@ -427,6 +458,7 @@ class DeformationTransfer:
         # Vertices some usable face uses: the ones Eq. 6 determines.
         self._used = np.zeros(n, dtype=bool)
         self._used[faces[usable].ravel()] = True
+        self._unused = np.flatnonzero(~self._used)
         self._components = vertex_components(n, faces[usable])[1]
         self.reference = vertices
         self.faces = faces
@@ -494,9 +526,11 @@ class DeformationTransfer:
         )
         if not np.isfinite(anchor_positions).all():
             raise InvalidInput("transfer: anchor positions contain NaN or Inf")
-        frames = np.broadcast_to(self.reference, (k,) + self.reference.shape).copy()
-        frames[:, self._system.free] = self._system.solve(gradients, anchor_positions, moved)
+        solved = self._system.solve(gradients, anchor_positions, moved)
+        frames = np.empty((k,) + self.reference.shape)
+        frames[:, self._unused] = self.reference[self._unused]
         frames[:, self.anchors] = anchor_positions
+        self._system.write(frames, solved)
         return frames
 
     def solve_region(self, gradients: np.ndarray, base: np.ndarray,
@@ -545,7 +579,7 @@ class DeformationTransfer:
         region = self._region(kept_faces)
         frames = base.copy()
         if len(region.free):
-            frames[:, region.free] = region.solve(gradients, base[:, region.fixed], moved)
+            region.write(frames, region.solve(gradients, base[:, region.fixed], moved))
         return frames
 
     def _region(self, kept_faces: np.ndarray) -> _Factored:
@@ -654,6 +688,16 @@ def _frame_layout(operator: sp.csr_matrix, n_faces: int) -> sp.csr_matrix:
     cols = np.concatenate([9 * face + 3 * c + column for c in range(3)])
     return sp.csr_matrix((np.tile(entries.data, 3), (rows, cols)),
                          shape=(3 * operator.shape[0], 9 * n_faces))
+
+
+def _runs(vertices: np.ndarray) -> list[tuple[int, int, int]] | None:
+    """Runs of consecutive ids in sorted ``vertices`` ((f,) int array) as (first id,
+    position in ``vertices``, length); None where there are more than :data:`_MOST_RUNS`."""
+    starts = np.concatenate([[0], np.flatnonzero(np.diff(vertices) != 1) + 1])
+    if len(vertices) == 0 or len(starts) > _MOST_RUNS:
+        return None if len(vertices) else []
+    lengths = np.diff(np.append(starts, len(vertices)))
+    return [(int(vertices[s]), int(s), int(n)) for s, n in zip(starts, lengths)]
 
 
 def _check_anchors(anchors: np.ndarray, n_vertices: int, usable_faces: np.ndarray) -> None:
