@@ -64,7 +64,7 @@ def test_a_loop_two_layers_down_keeps_looping():
 def test_clamped_stacks_hold_their_last_frame_and_keep_no_recipe():
     layer = rotating(3, 0.1)
     clamped = apply_layer(None, layer, np.ones(M), "blend")
-    assert type(clamped) is PolarGradients  # nothing moves after frame 2: nothing to keep
+    assert getattr(clamped, "recipe", None) is None  # nothing moves after frame 2: nothing to keep
     top = apply_layer(clamped, rotating(6, 0.1, seed=1), np.zeros(M), "blend")
     np.testing.assert_allclose(top.matrices[5], layer.matrices[2], atol=1e-12)
 

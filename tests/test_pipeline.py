@@ -329,7 +329,7 @@ def test_transfers_from_the_moved_faces_alone_equal_whole_transfers(tmp_path, tu
     """The transfer node sums its right-hand sides over the faces its gradients record as
     moved (for any share of them and any number of frames here); the frames are those of
     the whole sum."""
-    from animsynth.nodes.kernels import transfer
+    from animsynth.nodes.kernels import layering, transfer
 
     monkeypatch.setattr(transfer, "_MOVED_FRAMES", 1)
 
@@ -354,10 +354,15 @@ def test_transfers_from_the_moved_faces_alone_equal_whole_transfers(tmp_path, tu
     sums = []
     original = transfer._Factored._gradient_sides
     monkeypatch.setattr(transfer._Factored, "_gradient_sides",
-                        lambda self, g, moved: sums.append(moved) or original(self, g, moved))
+                        lambda self, g, moved, *only: sums.append(moved) or original(self, g, moved,
+                                                                                    *only))
+    compact = layering._blend_from_rest
     frames = {}
     for share in (1.0, -1.0):  # from the moved faces always, and never
         monkeypatch.setattr(transfer, "_MOVED_SHARE", share)
+        if share < 0:  # and blends over the rest pose storing every face
+            monkeypatch.setattr(layering, "_blend_from_rest",
+                                lambda layer, weights: compact(layer, weights).full())
         frames[share] = Session(graph.copy(), cache_dir=False).run()[result_node].frames
     assert sums and all(moved is not None for moved in sums)
     diagonal = bounding_box_diagonal(tube.animation.reference.vertices)

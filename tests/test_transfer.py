@@ -280,3 +280,20 @@ def test_a_solve_from_the_moved_faces_alone_equals_the_whole_solve():
         solver.solve(rest_elsewhere, moved=moved)
     with pytest.raises(InvalidInput, match="moved faces"):
         solver.solve(gradients, moved=np.array([solver.n_faces]))
+
+
+@pytest.mark.parametrize("most_runs", [0, 1, 10**6])
+def test_solved_vertices_land_in_place_by_runs_or_by_index(monkeypatch, most_runs):
+    # Free vertices are written run by run where they come in few runs of consecutive
+    # ids, by one indexed assignment a frame otherwise: both give the same frames.
+    from animsynth.nodes.kernels import transfer
+
+    tube, frames, _, gradients = tube_problem()
+    reference = DeformationTransfer(tube.animation.reference.vertices,
+                                    tube.animation.reference.faces)
+    expected = reference.solve(gradients), reference.solve_region(gradients, frames, ~tube.right)
+    monkeypatch.setattr(transfer, "_MOST_RUNS", most_runs)
+    solver = DeformationTransfer(tube.animation.reference.vertices, tube.animation.reference.faces)
+    assert (solver._system._runs is None) == (most_runs < 2)
+    np.testing.assert_array_equal(solver.solve(gradients), expected[0])
+    np.testing.assert_array_equal(solver.solve_region(gradients, frames, ~tube.right), expected[1])

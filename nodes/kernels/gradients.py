@@ -17,6 +17,7 @@ animation so that every change of blending weights reuses them.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -225,3 +226,77 @@ class PolarGradients:
         """The frames at ``indices`` ((j,) int array), e.g. a layer's time mapping."""
         rotations = None if self.rotations is None else self.rotations[indices]
         return PolarGradients(self.matrices[indices], rotations, self.moved)
+
+
+@dataclass(frozen=True, eq=False)
+class MovedGradients:
+    """Gradients that hold the identity outside their moved faces, storing only those.
+
+    A layer blended over the rest pose changes only the faces its weights
+    reach (a third of the Elephant's at the bench's scribble); the identity
+    of all the others was 200 of the 290 MB of a blend at Elephant size,
+    written and hashed at every scribble change. This field keeps the moved
+    faces' matrices alone, and reads as a :class:`PolarGradients` without
+    rotations: :attr:`matrices` makes the whole (k, m, 3, 3) array the first
+    time it is read (and keeps it, unseen by the memory cache's sizes), so
+    the kernels that can work from the moved faces read
+    :attr:`moved_matrices` instead (the transfer), and :meth:`take_frames`
+    stays compact (a pose edit's frame).
+
+    Attributes
+    ----------
+    moved_matrices : (k, p, 3, 3) float64 array, D of the moved faces
+    moved : (p,) int64 array, sorted, distinct face ids
+    n_faces : int, m
+    """
+
+    moved_matrices: np.ndarray
+    moved: np.ndarray
+    n_faces: int
+
+    rotations = None  # not decomposed; see PolarGradients.polar_at
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "moved_matrices",
+                           np.asarray(self.moved_matrices, dtype=np.float64))
+        object.__setattr__(self, "moved", np.asarray(self.moved, dtype=np.int64))
+        shape = self.moved_matrices.shape
+        if len(shape) != 4 or shape[1:] != (len(self.moved), 3, 3):
+            raise InvalidInput(f"moved gradients have shape {shape}, expected "
+                               f"(k, {len(self.moved)}, 3, 3): one matrix per moved face")
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.moved_matrices.shape[0])
+
+    @functools.cached_property
+    def matrices(self) -> np.ndarray:
+        """(k, m, 3, 3) float64 array, D of every face (the identity where not moved)."""
+        matrices = np.empty((self.n_frames, self.n_faces, 3, 3))
+        matrices[:] = np.eye(3)
+        matrices[:, self.moved] = self.moved_matrices
+        return matrices
+
+    def full(self) -> PolarGradients:
+        """The same field as :class:`PolarGradients` (every face stored)."""
+        return PolarGradients(self.matrices, moved=self.moved)
+
+    def polar_at(self, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """See :meth:`PolarGradients.polar_at`."""
+        return self.full().polar_at(faces)
+
+    def is_rest_pose(self) -> bool:
+        """Whether no face moves."""
+        return len(self.moved) == 0
+
+    def is_uniform(self) -> bool:
+        """Never detected, as for a :class:`PolarGradients` holding equal values."""
+        return False
+
+    def take_faces(self, indices: np.ndarray) -> PolarGradients:
+        """See :meth:`PolarGradients.take_faces`."""
+        return self.full().take_faces(indices)
+
+    def take_frames(self, indices: np.ndarray) -> MovedGradients:
+        """The frames at ``indices`` ((j,) int array), still compact."""
+        return MovedGradients(self.moved_matrices[indices], self.moved, self.n_faces)

@@ -38,7 +38,7 @@ from enum import Enum
 import numpy as np
 
 from animsynth.nodes.kernels.errors import InvalidInput
-from animsynth.nodes.kernels.gradients import PolarGradients
+from animsynth.nodes.kernels.gradients import MovedGradients, PolarGradients
 from animsynth.nodes.kernels.parallel import threaded_blocks
 from animsynth.nodes.kernels.rotations import matrices_from_quaternions, rotation_entries, slerp
 
@@ -207,22 +207,39 @@ def blend_gradients(
     InvalidInput
         mismatched frame or face counts, weights of the wrong shape or outside [0, 1].
     """
-    _check_same_shape(base.matrices.shape[:2], layer.matrices.shape[:2])
+    _check_same_shape((base.n_frames, base.n_faces), (layer.n_frames, layer.n_faces))
     weights = _check_weights(weights, base.n_faces)
+    if base.is_rest_pose():
+        return _blend_from_rest(layer, weights)
     full = np.flatnonzero(weights == 1)
     mixed = np.flatnonzero((weights > 0) & (weights < 1))
     matrices = _output_matrices(base, layer, full)
-    if len(mixed) and base.is_rest_pose():
-        def interpolate(block: slice) -> None:
-            # Gathered, interpolated and stored a block at a time, in cache.
-            faces = mixed[block]
-            matrices[:, faces] = _from_rest(*_layer_polar(layer, faces), weights[faces])
-
-        threaded_blocks(interpolate, len(mixed), _block_faces(base.n_frames))
-    elif len(mixed):
+    if len(mixed):
         matrices[:, mixed] = _interpolated(*base.polar_at(mixed), *layer.polar_at(mixed),
                                            weights[mixed])
     return PolarGradients(matrices, moved=_moved_faces(base, weights))
+
+
+def _blend_from_rest(layer: PolarGradients, weights: np.ndarray) -> MovedGradients:
+    """:func:`blend_gradients` over the rest pose: only the faces of nonzero weight are
+    stored, the layer's where the weight is 1, interpolated from the identity elsewhere."""
+    moved = np.flatnonzero(weights > 0)
+    taken = weights[moved] == 1
+    full, full_at = moved[taken], np.flatnonzero(taken)
+    mixed, mixed_at = moved[~taken], np.flatnonzero(~taken)
+    matrices = np.empty((layer.n_frames, len(moved), 3, 3))
+
+    def copy(frames: slice) -> None:
+        matrices[frames, full_at] = layer.matrices[frames, full]
+
+    def interpolate(block: slice) -> None:
+        # Gathered, interpolated and stored a block at a time, in cache.
+        faces = mixed[block]
+        matrices[:, mixed_at[block]] = _from_rest(*_layer_polar(layer, faces), weights[faces])
+
+    threaded_blocks(copy, layer.n_frames, _COPIED_FRAMES)
+    threaded_blocks(interpolate, len(mixed), _block_faces(layer.n_frames))
+    return MovedGradients(matrices, moved, layer.n_faces)
 
 
 def compound_gradients(

@@ -2,7 +2,7 @@
 
 The warp (Eq. 3) and the blending weights (Eq. 5) solve a few right-hand
 sides per factorization, so they use :class:`SPDSolver`; the transfer solves
-hundreds at once and keeps cholespy's Cholesky in :mod:`.transfer`.
+hundreds at once and uses :class:`BatchCholesky`.
 
 Which factorization, by measurement on the warp's L^T L + W (the monster's
 surface, 60 markers; this 2-core machine, one run each):
@@ -60,7 +60,7 @@ class SPDSolver:
     pivoting): on these meshes' systems it factors twice as fast as cholespy's
     Cholesky (Elephant face graph 0.20 s against 0.42 s, the warp's L^T L
     0.44 s against 0.68 s) and solves a few right-hand sides about as fast.
-    The transfer, which solves hundreds at once, uses cholespy instead. Never
+    The transfer, which solves hundreds at once, uses :class:`BatchCholesky`. Never
     use SuperLU's default mode on such systems: its partial pivoting destroys
     the sparsity and one factorization takes minutes. From
     :data:`PARDISO_FROM` unknowns up, MKL PARDISO's Cholesky where MKL is

@@ -28,8 +28,9 @@ get weight zero. Vertices that no other face uses are not determined by any
 gradient; they keep their reference positions.
 
 :class:`DeformationTransfer` factors L_ff once per target mesh and anchor set
-(sparse Cholesky, cholespy); every frame is then three right-hand sides and
-all frames are solved in one batch.
+(sparse Cholesky: MKL PARDISO where it is installed, cholespy elsewhere, see
+:class:`~animsynth.nodes.kernels.linalg.BatchCholesky`); every frame is then
+three right-hand sides and all frames are solved in one batch.
 
 Two additions to the paper's solve:
 
@@ -63,7 +64,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from animsynth.nodes.kernels.errors import InvalidInput
-from animsynth.nodes.kernels.gradients import degenerate_faces
+from animsynth.nodes.kernels.gradients import MovedGradients, degenerate_faces
 from animsynth.nodes.kernels.linalg import BatchCholesky
 from animsynth.nodes.kernels.mesh import (
     Animation,
@@ -281,7 +282,8 @@ class _Factored:
         self.rhs_operator = _frame_layout(weighted_transpose[free], n_faces)
         self._by_column: sp.csc_matrix | None = None
         self._rest_rhs: np.ndarray | None = None
-        self._last_moved: tuple[np.ndarray, sp.csc_matrix | None, np.ndarray | None] | None = None
+        # The last moved faces, their operators (compact and wide) and rest share.
+        self._last_moved: tuple | None = None
         rows = laplacian[free]
         self.coupling = rows[:, fixed].tocsr()
         self._runs = _runs(free)
@@ -291,17 +293,18 @@ class _Factored:
         self.factor = BatchCholesky(rows[:, free])
 
     def solve(self, gradients: np.ndarray, fixed_positions: np.ndarray,
-              moved: np.ndarray | None = None) -> np.ndarray:
+              moved: np.ndarray | None = None, only_moved: bool = False) -> np.ndarray:
         """Free vertices of every frame, coordinate by coordinate: (k, m, 3, 3) and
         (k, c, 3) -> (k, 3, f); :meth:`write` puts them in place.
 
         ``moved`` ((p,) int array, optional) lists the faces whose gradients
-        may differ from the identity; the others must hold the identity.
+        may differ from the identity; the others must hold the identity. With
+        ``only_moved``, ``gradients`` are those faces' alone, (k, p, 3, 3).
         """
         # Row 3 j + c of the right-hand sides is coordinate c of frame j, so that
         # all frames are one batch for the factor.
         k, free, c = len(gradients), len(self.free), len(self.fixed)
-        rhs = self._gradient_sides(gradients, moved).reshape(3 * k, free)
+        rhs = self._gradient_sides(gradients, moved, only_moved).reshape(3 * k, free)
         held = fixed_positions.transpose(0, 2, 1).reshape(3 * k, c)
         rhs[:, self._coupled] -= (self._coupled_rows @ held.T).T
         return self.factor.solve_rows(rhs).reshape(k, 3, free)
@@ -325,7 +328,8 @@ class _Factored:
 
         threaded_blocks(write, len(frames), _WRITTEN_FRAMES)
 
-    def _gradient_sides(self, gradients: np.ndarray, moved: np.ndarray | None) -> np.ndarray:
+    def _gradient_sides(self, gradients: np.ndarray, moved: np.ndarray | None,
+                        only_moved: bool = False) -> np.ndarray:
         """G^T W M^T of every frame, (k, m, 3, 3) -> (k, 3, f), frames shared over threads
         (sparse products release the GIL).
 
@@ -342,52 +346,60 @@ class _Factored:
         """
         k, free = len(gradients), len(self.free)
         rhs = np.empty((k, 3, free))
-        by_moved = None if moved is None else self._moved_operator(moved, k)
+        by_moved = None if moved is None else self._moved_operator(moved, k, only_moved)
         operator, rest = (self.rhs_operator, 0.0) if by_moved is None else by_moved
 
         def sides(block: slice) -> None:
             for j in range(k)[block]:
-                sums = operator @ gradients[j].reshape(-1)
-                if not np.isfinite(sums).all():
+                np.add((operator @ gradients[j].reshape(-1)).reshape(3, free), rest, out=rhs[j])
+                if not np.isfinite(rhs[j]).all():
                     raise InvalidInput("transfer: gradients contain NaN or Inf")
-                rhs[j] = sums.reshape(3, free) + rest
 
         threaded_blocks(sides, k, 1)
         return rhs
 
-    def _moved_operator(self, moved: np.ndarray,
-                        k: int) -> tuple[sp.csc_matrix, np.ndarray] | None:
-        """The right-hand side operator with the columns of the moved faces alone (the
-        others empty), (3 f, 9 m), and the rest pose's share of the other faces, (3, f),
-        for a solve of ``k`` frames; None where the whole product is cheaper.
+    def _moved_operator(self, moved: np.ndarray, k: int,
+                        only_moved: bool = False) -> tuple[sp.csc_matrix, np.ndarray] | None:
+        """The right-hand side operator of the moved faces and the rest pose's share of
+        the other faces, (3, f), for a solve of ``k`` frames; None where the whole
+        product is cheaper.
 
-        It is: with more than :data:`_MOVED_SHARE` of the faces moved, and for fewer
-        than :data:`_MOVED_FRAMES` frames the first time a set of moved faces comes
-        (making the operator costs about what it saves on one frame: the frame on
-        screen after a scribble change). The last pair is kept, so the second time
-        it is made and reused (the steps of a pose drag move the same faces).
+        The operator reads the moved faces' gradients alone, (3 f, 9 p), with
+        ``only_moved``; else whole frames, (3 f, 9 m), its other columns empty.
+        The whole product is cheaper with more than :data:`_MOVED_SHARE` of the
+        faces moved, and for fewer than :data:`_MOVED_FRAMES` frames the first
+        time a set of moved faces comes (making the operator costs about what it
+        saves on one frame: the frame on screen after a scribble change). The
+        operators of the last set are kept, so the second time it is made and
+        reused (the steps of a pose drag move the same faces). Gradients of the
+        moved faces alone always get theirs.
         """
-        if len(moved) > _MOVED_SHARE * self.n_faces:
-            return None
         seen = self._last_moved is not None and np.array_equal(self._last_moved[0], moved)
-        if seen and self._last_moved[1] is not None:
-            return self._last_moved[1:]
-        if not seen and k < _MOVED_FRAMES:
-            self._last_moved = (moved.copy(), None, None)
-            return None
-        if self._by_column is None:
-            self._by_column = self.rhs_operator.tocsc()
-        columns = (9 * moved[:, None] + np.arange(9)).ravel()
-        kept = self._by_column[:, columns]
-        moved_rest = kept @ np.tile(np.eye(3).ravel(), len(moved))
-        rest = self._rest() - moved_rest.reshape(3, len(self.free))
-        # The kept columns' entries in place, every other column empty.
-        counts = np.zeros(self._by_column.shape[1], dtype=np.int64)
-        counts[columns] = np.diff(kept.indptr)
-        operator = sp.csc_matrix((kept.data, kept.indices, np.concatenate([[0], np.cumsum(counts)])),
+        if not only_moved and not (seen and self._last_moved[1] is not None):
+            if len(moved) > _MOVED_SHARE * self.n_faces:
+                return None
+            if not seen and k < _MOVED_FRAMES:
+                self._last_moved = (moved.copy(), None, None, None)
+                return None
+        if not seen or self._last_moved[1] is None:
+            if self._by_column is None:
+                self._by_column = self.rhs_operator.tocsc()
+            kept = self._by_column[:, (9 * moved[:, None] + np.arange(9)).ravel()]
+            moved_rest = kept @ np.tile(np.eye(3).ravel(), len(moved))
+            rest = self._rest() - moved_rest.reshape(3, len(self.free))
+            self._last_moved = (moved.copy(), kept, rest, None)
+        _, kept, rest, wide = self._last_moved
+        if only_moved:
+            return kept, rest
+        if wide is None:
+            # The kept columns' entries in place, every other column empty.
+            counts = np.zeros(self._by_column.shape[1], dtype=np.int64)
+            counts[(9 * moved[:, None] + np.arange(9)).ravel()] = np.diff(kept.indptr)
+            wide = sp.csc_matrix((kept.data, kept.indices,
+                                  np.concatenate([[0], np.cumsum(counts)])),
                                  shape=self._by_column.shape)
-        self._last_moved = (moved.copy(), operator, rest)
-        return operator, rest
+            self._last_moved = (self._last_moved[0], kept, rest, wide)
+        return wide, rest
 
     def _rest(self) -> np.ndarray:
         """(3, f): G^T W of the identity on every face, the rest pose's right-hand side."""
@@ -474,25 +486,28 @@ class DeformationTransfer:
         self.factorizations += 1
         return _Factored(self._laplacian, self._weighted_transpose, free, fixed, self.n_faces)
 
-    def _checked_gradients(self, gradients: np.ndarray,
-                           moved: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    def _checked_gradients(self, gradients: np.ndarray, moved: np.ndarray | None = None,
+                           only_moved: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
         """The gradients as float64 and the moved faces as ids (or None), their shapes
         checked (their values are, as they are read: :meth:`_Factored.solve`)."""
         gradients = np.asarray(gradients, dtype=np.float64)
-        if gradients.ndim != 4 or gradients.shape[1:] != (self.n_faces, 3, 3):
-            raise InvalidInput(
-                f"transfer gradients have shape {gradients.shape}, expected "
-                f"(k, {self.n_faces}, 3, 3) for the factored target"
-            )
         if moved is not None:
             moved = np.asarray(moved, dtype=np.int64)
             if moved.ndim != 1 or np.any((moved < 0) | (moved >= self.n_faces)):
                 raise InvalidInput(f"transfer: moved faces must be face ids below {self.n_faces}")
+        elif only_moved:
+            raise InvalidInput("transfer: gradients of the moved faces alone need those faces")
+        faces = len(moved) if only_moved else self.n_faces
+        if gradients.ndim != 4 or gradients.shape[1:] != (faces, 3, 3):
+            raise InvalidInput(
+                f"transfer gradients have shape {gradients.shape}, expected "
+                f"(k, {faces}, 3, 3) for the factored target"
+            )
         return gradients, moved
 
     def solve(
         self, gradients: np.ndarray, anchor_positions: np.ndarray | None = None,
-        moved: np.ndarray | None = None,
+        moved: np.ndarray | None = None, only_moved: bool = False,
     ) -> np.ndarray:
         """Vertex positions whose gradients best match ``gradients`` (Eq. 6).
 
@@ -507,6 +522,9 @@ class DeformationTransfer:
             :class:`~animsynth.nodes.kernels.gradients.PolarGradients` records
             them); every other face must hold the identity. Saves the others'
             share of the right-hand sides; default every face.
+        only_moved : bool
+            ``gradients`` are those of the ``moved`` faces alone, (k, p, 3, 3), as
+            :class:`~animsynth.nodes.kernels.gradients.MovedGradients` stores them.
 
         Returns
         -------
@@ -517,7 +535,7 @@ class DeformationTransfer:
         InvalidInput
             shapes that do not match the factored mesh, or non-finite values.
         """
-        gradients, moved = self._checked_gradients(gradients, moved)
+        gradients, moved = self._checked_gradients(gradients, moved, only_moved)
         k = len(gradients)
         if anchor_positions is None:
             anchor_positions = self.reference[self.anchors]
@@ -526,7 +544,7 @@ class DeformationTransfer:
         )
         if not np.isfinite(anchor_positions).all():
             raise InvalidInput("transfer: anchor positions contain NaN or Inf")
-        solved = self._system.solve(gradients, anchor_positions, moved)
+        solved = self._system.solve(gradients, anchor_positions, moved, only_moved)
         frames = np.empty((k,) + self.reference.shape)
         frames[:, self._unused] = self.reference[self._unused]
         frames[:, self.anchors] = anchor_positions
@@ -756,8 +774,9 @@ def frame_solver(system: DeformationTransfer, n_frames: int, base: Animation | N
 
     Returns
     -------
-    callable(gradients (j, m, 3, 3), frame ids (j,), moved=None) -> (j, n, 3) frames;
-    ``moved``, the faces not at rest (see :meth:`DeformationTransfer.solve`).
+    callable(gradients (j, m, 3, 3), frame ids (j,), moved=None, only_moved=False) ->
+    (j, n, 3) frames; ``moved``, the faces not at rest, and ``only_moved``, gradients
+    of those faces alone, (j, p, 3, 3) (see :meth:`DeformationTransfer.solve`).
 
     Raises
     ------
@@ -772,16 +791,30 @@ def frame_solver(system: DeformationTransfer, n_frames: int, base: Animation | N
         warn("transfer: the 'source' input is connected but root_motion is off; the anchors "
              "stay at their reference positions")
     if base is not None or len(layer_weights):
-        return _region_solver(system, n_frames, base, layer_weights, root_motion, warn)
+        return _with_rest(system, _region_solver(system, n_frames, base, layer_weights,
+                                                 root_motion, warn))
     if not root_motion:
-        return lambda batch, ids, moved=None: system.solve(batch, moved=moved)
+        return lambda batch, ids, moved=None, only_moved=False: system.solve(
+            batch, moved=moved, only_moved=only_moved)
     if source.n_frames != n_frames:
         raise InvalidInput(f"transfer: root motion reads the source frame for frame, but the "
                            f"source has {source.n_frames} frames and the gradients {n_frames}")
     targets = root_targets(system.reference, system.faces, system.anchors,
                            source.reference.vertices, source.reference.faces, source.frames,
                            correspondence)
-    return lambda batch, ids, moved=None: system.solve_following(batch, targets[ids], moved)
+    return _with_rest(system, lambda batch, ids, moved=None: system.solve_following(
+        batch, targets[ids], moved))
+
+
+def _with_rest(system: DeformationTransfer, solve: Solve) -> Solve:
+    """``solve`` taking the moved faces' gradients alone too (``only_moved``), made whole."""
+    def whole(batch: np.ndarray, ids: np.ndarray, moved: np.ndarray | None = None,
+              only_moved: bool = False) -> np.ndarray:
+        if only_moved:
+            batch = MovedGradients(batch, moved, system.n_faces).matrices
+        return solve(batch, ids, moved)
+
+    return whole
 
 
 def _region_solver(system: DeformationTransfer, n_frames: int, base: Animation | None,

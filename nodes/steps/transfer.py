@@ -7,6 +7,7 @@ import numpy as np
 from animsynth.graph import In, Node, Out, Param, register
 from animsynth.nodes import types
 from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.gradients import MovedGradients
 from animsynth.nodes.kernels.mesh import Animation, Mesh
 from animsynth.nodes.kernels.pose import posed_gradients, posed_moved_faces, turned_faces
 from animsynth.nodes.kernels.transfer import FRAMES_PER_BATCH, DeformationTransfer, frame_solver
@@ -72,15 +73,23 @@ class Transfer(Node):
         turned = None if rotations is None else turned_faces(rotations)
         moved = gradients.moved if rotations is None else posed_moved_faces(
             gradients.moved, turned, len(rotations))
+        # A layer over the rest pose stores its moved faces alone: solved from them, or
+        # made whole a batch at a time for a pose.
+        only_moved = isinstance(gradients, MovedGradients)
+        stored = gradients.moved_matrices if only_moved else gradients.matrices
         solved = []
         for first in range(0, len(chosen), FRAMES_PER_BATCH):
             ids = chosen[first:first + FRAMES_PER_BATCH]
             # A run of all frames is sliced, not indexed: a view, where a copy
             # of the batch would cost as much memory traffic as solving it.
-            batch = (gradients.matrices[first:first + FRAMES_PER_BATCH] if every_frame
-                     else gradients.matrices[ids])
-            if rotations is not None:  # a taken batch is the node's own copy
-                batch = posed_gradients(batch, rotations, not every_frame, turned)
-            solved.append(solve(batch, ids, moved))
+            batch = stored[first:first + FRAMES_PER_BATCH] if every_frame else stored[ids]
+            if rotations is not None:
+                if only_moved:
+                    batch = MovedGradients(batch, gradients.moved, gradients.n_faces).matrices
+                # A taken or whole-made batch is the node's own copy.
+                batch = posed_gradients(batch, rotations, only_moved or not every_frame, turned)
+                solved.append(solve(batch, ids, moved))
+            else:
+                solved.append(solve(batch, ids, moved, only_moved))
             ctx.progress(first + len(batch), len(chosen), "frames solved")
         return Animation(Mesh(system.reference, system.faces), np.concatenate(solved), fps)
