@@ -205,7 +205,7 @@ def test_bench_profile_shows_where_a_scribble_change_goes(tmp_path):
     first = run.stdout.splitlines()[0]
     assert first.startswith("dino: a scribble change took") and "transfer" in first
     assert "Ordered by: internal time" in run.stdout and "cumulative" in run.stdout
-    assert "blend_gradients" in run.stdout  # the kernels, not only the engine
+    assert "apply_layer" in run.stdout  # the kernels, not only the engine
 
 
 def test_bench_measures_a_size_and_writes_the_json_outside_checks_read(tmp_path):

@@ -205,3 +205,30 @@ def test_polar_of_horse_gallop_gradients_reconstructs_them():
     r = matrices_from_quaternions(rotations)
     assert_proper_rotations(r)
     assert np.allclose(r @ stretches, gradients, atol=1e-12)
+
+
+def test_moved_gradients_read_as_the_whole_field_and_are_kept_compact():
+    from animsynth.graph.hashing import content_hash
+    from animsynth.graph.values import decode, encode, nbytes
+    from animsynth.nodes.kernels.gradients import MovedGradients, whole
+
+    moved_matrices = np.random.default_rng(3).normal(size=(2, 2, 3, 3))
+    field = MovedGradients(moved_matrices, np.array([1, 3]), 5)
+    assert (field.n_frames, field.n_faces) == (2, 5)
+    np.testing.assert_array_equal(field.matrices[:, [1, 3]], moved_matrices)
+    np.testing.assert_array_equal(field.matrices[:, [0, 2, 4]], np.broadcast_to(np.eye(3), (2, 3, 3, 3)))
+    made = whole(field)
+    assert type(made) is PolarGradients and whole(made) is made
+    np.testing.assert_array_equal(made.matrices, field.matrices)
+    np.testing.assert_array_equal(made.moved, [1, 3])
+    one = field.take_frames(np.array([1]))
+    assert isinstance(one, MovedGradients)
+    np.testing.assert_array_equal(one.moved_matrices, moved_matrices[1:])
+    # Hashed, sized and stored by what it keeps: the moved faces.
+    assert nbytes(field) < nbytes(made)
+    arrays = {}
+    back = decode(encode(field, arrays), arrays)
+    assert isinstance(back, MovedGradients) and content_hash(back) == content_hash(field)
+    assert content_hash(field) != content_hash(MovedGradients(moved_matrices, np.array([1, 2]), 5))
+    with pytest.raises(InvalidInput, match="one matrix per moved face"):
+        MovedGradients(moved_matrices, np.array([1]), 5)

@@ -271,15 +271,20 @@ class MovedGradients:
 
     @functools.cached_property
     def matrices(self) -> np.ndarray:
-        """(k, m, 3, 3) float64 array, D of every face (the identity where not moved)."""
+        """(k, m, 3, 3) float64 array, D of every face (the identity where not moved),
+        made on the first read and kept."""
+        return self._whole_matrices()
+
+    def full(self) -> PolarGradients:
+        """The same field as a :class:`PolarGradients` (every face stored), made anew and
+        not kept here."""
+        return PolarGradients(self._whole_matrices(), moved=self.moved)
+
+    def _whole_matrices(self) -> np.ndarray:
         matrices = np.empty((self.n_frames, self.n_faces, 3, 3))
         matrices[:] = np.eye(3)
         matrices[:, self.moved] = self.moved_matrices
         return matrices
-
-    def full(self) -> PolarGradients:
-        """The same field as :class:`PolarGradients` (every face stored)."""
-        return PolarGradients(self.matrices, moved=self.moved)
 
     def polar_at(self, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """See :meth:`PolarGradients.polar_at`."""
@@ -300,3 +305,9 @@ class MovedGradients:
     def take_frames(self, indices: np.ndarray) -> MovedGradients:
         """The frames at ``indices`` ((j,) int array), still compact."""
         return MovedGradients(self.moved_matrices[indices], self.moved, self.n_faces)
+
+
+def whole(gradients: PolarGradients | MovedGradients) -> PolarGradients:
+    """Gradients with every face stored: :class:`MovedGradients` made whole (for the
+    caller, not kept on the cached value), any other as it is."""
+    return gradients.full() if isinstance(gradients, MovedGradients) else gradients

@@ -36,6 +36,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.parallel import available_cores
 
 # Unknowns from which PARDISO factors faster than SuperLU (between the two sizes
 # of the module's table; 169k unknowns measured 3.7 s against 5.4 s).
@@ -307,14 +308,20 @@ class _PardisoCholesky:
             return ctypes.byref(ctypes.c_int32(value))
 
         with self._lock:
-            solver._mkl_pardiso(
-                pointer(solver.pt, solver._pt_type[0]), integer(1), integer(1),  # one matrix
-                integer(solver.mtype), integer(phase), integer(n),
-                pointer(values, ctypes.c_double), pointer(rows), pointer(columns),
-                pointer(solver.perm), integer(1 if rhs.ndim == 1 else rhs.shape[1]),
-                pointer(solver.iparm), integer(0),  # no messages
-                pointer(rhs, ctypes.c_double), pointer(solution, ctypes.c_double),
-                ctypes.byref(error))
+            # As many threads whatever this process was given (Dask's workers get one), so
+            # that a factor and its solutions are the same bits in every process here.
+            before = solver.libmkl.MKL_Set_Num_Threads_Local(available_cores())
+            try:
+                solver._mkl_pardiso(
+                    pointer(solver.pt, solver._pt_type[0]), integer(1), integer(1),  # one matrix
+                    integer(solver.mtype), integer(phase), integer(n),
+                    pointer(values, ctypes.c_double), pointer(rows), pointer(columns),
+                    pointer(solver.perm), integer(1 if rhs.ndim == 1 else rhs.shape[1]),
+                    pointer(solver.iparm), integer(0),  # no messages
+                    pointer(rhs, ctypes.c_double), pointer(solution, ctypes.c_double),
+                    ctypes.byref(error))
+            finally:
+                solver.libmkl.MKL_Set_Num_Threads_Local(before)
         if error.value != 0:
             raise self._error_class(error.value)
 

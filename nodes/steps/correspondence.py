@@ -11,6 +11,7 @@ from animsynth.nodes.kernels.correspondence import (
     map_polar_gradients,
     match_faces,
 )
+from animsynth.nodes.kernels.gradients import whole
 from animsynth.nodes.kernels.resources import check_memory
 
 
@@ -54,4 +55,4 @@ class MapGradients(Node):
     def compute(self, ctx, gradients, correspondence):
         k, m = gradients.n_frames, correspondence.shape[0]
         check_memory(k * m * (9 + 4) * 8, f"mapped gradients of {k} frames x {m} faces")
-        return map_polar_gradients(correspondence, gradients)
+        return map_polar_gradients(correspondence, whole(gradients))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from animsynth.graph import In, Node, Out, register
 from animsynth.nodes import types
+from animsynth.nodes.kernels.gradients import whole
 from animsynth.nodes.kernels.indicator import flexibility
 
 
@@ -17,4 +18,4 @@ class Indicator(Node):
     outputs = {"flexibility": Out(types.FaceField, doc="(m,) in [0, 1], Eq. 1 averaged")}
 
     def compute(self, ctx, mesh, gradients):
-        return flexibility(gradients.matrices, mesh.faces)
+        return flexibility(whole(gradients).matrices, mesh.faces)

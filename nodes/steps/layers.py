@@ -11,6 +11,7 @@ import numpy as np
 from animsynth.graph import In, Node, Out, Param, register
 from animsynth.nodes import types
 from animsynth.nodes.kernels.errors import InvalidInput
+from animsynth.nodes.kernels.gradients import whole
 from animsynth.nodes.kernels.layering import FADE, MAX_OUTPUT_FRAMES, WRAPS, apply_layer, layer_length
 from animsynth.nodes.kernels.resources import check_memory
 
@@ -59,6 +60,9 @@ class LayerNode(Node):
                      f"{n_output} frames x {layer.n_faces} faces")
         if weights is None:
             weights = np.ones(layer.n_faces)
+        # A layer over the rest pose stores its moved faces alone; laid over, it is made
+        # whole for this node's run, not kept in the cache beside its compact form.
+        base, layer = None if base is None else whole(base), whole(layer)
         return apply_layer(base, layer, weights, self.mode, start, speed, wrap, frames, fade,
                            warn=ctx.warn)
 
