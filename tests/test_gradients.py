@@ -232,3 +232,5 @@ def test_moved_gradients_read_as_the_whole_field_and_are_kept_compact():
     assert content_hash(field) != content_hash(MovedGradients(moved_matrices, np.array([1, 2]), 5))
     with pytest.raises(InvalidInput, match="one matrix per moved face"):
         MovedGradients(moved_matrices, np.array([1]), 5)
+    with pytest.raises(InvalidInput, match="sorted, distinct face ids below 5"):
+        MovedGradients(moved_matrices, np.array([3, 1]), 5)

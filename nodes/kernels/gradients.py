@@ -150,12 +150,7 @@ class PolarGradients:
                 f"{rotations}; expected (k, m, 3, 3) and (k, m, 4)"
             )
         if self.moved is not None:
-            moved = np.asarray(self.moved, dtype=np.int64)
-            if moved.ndim != 1 or (len(moved) and (moved[0] < 0 or moved[-1] >= k_m[1]
-                                                   or np.any(np.diff(moved) <= 0))):
-                raise InvalidInput(f"polar gradients: moved faces must be sorted, distinct "
-                                   f"face ids below {k_m[1]}")
-            object.__setattr__(self, "moved", moved)
+            object.__setattr__(self, "moved", _checked_moved(self.moved, k_m[1]))
 
     @classmethod
     def from_matrices(cls, matrices: np.ndarray) -> PolarGradients:
@@ -228,6 +223,16 @@ class PolarGradients:
         return PolarGradients(self.matrices[indices], rotations, self.moved)
 
 
+def _checked_moved(moved: np.ndarray, n_faces: int) -> np.ndarray:
+    """Moved faces as a (j,) int64 array, checked to be sorted, distinct face ids."""
+    moved = np.asarray(moved, dtype=np.int64)
+    if moved.ndim != 1 or (len(moved) and (moved[0] < 0 or moved[-1] >= n_faces
+                                           or np.any(np.diff(moved) <= 0))):
+        raise InvalidInput(f"polar gradients: moved faces must be sorted, distinct face ids "
+                           f"below {n_faces}")
+    return moved
+
+
 @dataclass(frozen=True, eq=False)
 class MovedGradients:
     """Gradients that hold the identity outside their moved faces, storing only those.
@@ -259,7 +264,7 @@ class MovedGradients:
     def __post_init__(self) -> None:
         object.__setattr__(self, "moved_matrices",
                            np.asarray(self.moved_matrices, dtype=np.float64))
-        object.__setattr__(self, "moved", np.asarray(self.moved, dtype=np.int64))
+        object.__setattr__(self, "moved", _checked_moved(self.moved, self.n_faces))
         shape = self.moved_matrices.shape
         if len(shape) != 4 or shape[1:] != (len(self.moved), 3, 3):
             raise InvalidInput(f"moved gradients have shape {shape}, expected "
