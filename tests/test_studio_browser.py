@@ -602,7 +602,10 @@ def test_a_graph_without_layers_gets_one_layer_per_double_click_warns_and_saves_
         assert not np.allclose(model.animation().frames, frames)
 
         # Save as: the name offered is new; saving again, or onto the opened graph, keeps
-        # the file until "confirm overwrite" is ticked, for one save.
+        # the file until "confirm overwrite" is ticked, for one save. Each save is a click
+        # of its own however soon it follows the last (a person types a name between
+        # them; this test can click again within a double click's time of the last end).
+        monkeypatch.setattr(studio_app, "DOUBLE_CLICK_SECONDS", 0.0)
         save = page.get_by_role("button", name="save graph")
         save.click()
         assert wait_for(lambda: "saved plain-edited.json" in tab.status.content), tab.status.content
