@@ -4,6 +4,7 @@ reports, plans, and a disk cache shared between processes."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -205,7 +206,10 @@ def test_bench_profile_shows_where_a_scribble_change_goes(tmp_path):
     first = run.stdout.splitlines()[0]
     assert first.startswith("dino: a scribble change took") and "transfer" in first
     assert "Ordered by: internal time" in run.stdout and "cumulative" in run.stdout
-    assert "apply_layer" in run.stdout  # the kernels, not only the engine
+    # The kernels, not only the engine: the transfer's solve is the largest cost at every
+    # size, and stays among the top functions however busy the machine (a blend kernel
+    # did not, at this size, beside two busy loops).
+    assert re.search(r"transfer\.py:\d+\(solve\)", run.stdout), run.stdout
 
 
 def test_bench_measures_a_size_and_writes_the_json_outside_checks_read(tmp_path):
