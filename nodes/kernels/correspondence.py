@@ -68,9 +68,11 @@ from animsynth.nodes.kernels.rotations import polar_rotations
 RADIUS = 0.02
 MAX_NEIGHBOURS = 64
 
-# Target faces matched at a time: bounds the (faces x neighbours) temporaries to a
-# few hundred megabytes at any mesh size.
-CHUNK = 1 << 16
+# Target faces matched at a time. Their (faces x neighbours) temporaries, 8 MB each,
+# stay below the size from which the engine has glibc map blocks of their own (32 MB,
+# runtime/memory.py), so they reuse freed memory instead of faulting in fresh pages:
+# 14 s instead of 17 s for a million faces.
+CHUNK = 1 << 14
 
 # Kernel width sigma = face size x local misfit / SHARPNESS, i.e. 20 times the local
 # distance between the meshes. On horse -> camel that is tens of face sizes, wider
@@ -164,9 +166,11 @@ def match_faces(
     size = np.sqrt(face_areas(target_warped, target_faces))
     size = np.where(size > 0, size, max(bound, np.finfo(float).tiny))
 
+    # Normals gathered by column: ten times faster than (c, k, 3) gathers of rows.
+    source_normal_columns = np.ascontiguousarray(source_normals.T)
     chunks = [slice(first, first + CHUNK) for first in range(0, m_t, CHUNK)]
     candidates = [_compatible_candidates(tree, target_centroids[chunk], target_normals[chunk],
-                                         source_normals, min(max_neighbours, m_s), bound)
+                                         source_normal_columns, min(max_neighbours, m_s), bound)
                   for chunk in chunks]
     nearest = np.concatenate([distance.min(axis=1) for distance, _ in candidates])
     fell_back = ~np.isfinite(nearest)
@@ -175,22 +179,23 @@ def match_faces(
     misfit = np.where(fell_back, bound, nearest) / size
     misfit = _neighbourhood_mean(target_centroids, misfit, MISFIT_NEIGHBOURS)
     width = size * misfit / SHARPNESS
-
-    rows, cols, weights = [], [], []
-    for chunk, first, (distance, faces) in zip(chunks, range(0, m_t, CHUNK), candidates):
-        chunk_rows, chunk_cols, chunk_weights = _kernel_weights(distance, faces, width[chunk])
-        rows.append(chunk_rows + first)
-        cols.append(chunk_cols)
-        weights.append(chunk_weights)
     lonely = np.flatnonzero(fell_back)
     if len(lonely):
-        rows.append(lonely)
-        cols.append(_fallback_faces(tree, target_centroids[lonely], target_normals[lonely],
-                                    source_normals))
-        weights.append(np.ones(len(lonely)))
-    rows, cols, weights = np.concatenate(rows), np.concatenate(cols), np.concatenate(weights)
-    total = np.bincount(rows, weights=weights, minlength=m_t)
-    operator = sp.csr_matrix((weights / total[rows], (rows, cols)), shape=(m_t, m_s))
+        # The fallback face takes a row's first slot at distance 0: weight 1, alone.
+        fallback = _fallback_faces(tree, target_centroids[lonely], target_normals[lonely],
+                                   source_normals)
+        for chunk, (distance, faces) in zip(chunks, candidates):
+            inside = (lonely >= chunk.start) & (lonely < chunk.stop)
+            distance[lonely[inside] - chunk.start, 0] = 0.0
+            faces[lonely[inside] - chunk.start, 0] = fallback[inside]
+
+    counts, cols, weights = zip(*(_kernel_weights(distance, faces, width[chunk])
+                                  for chunk, (distance, faces) in zip(chunks, candidates)))
+    indptr = np.concatenate([[0], np.cumsum(np.concatenate(counts))])
+    index = np.int32 if max(indptr[-1], m_s) < np.iinfo(np.int32).max else np.int64
+    operator = sp.csr_matrix((np.concatenate(weights), np.concatenate(cols, dtype=index),
+                              indptr.astype(index)), shape=(m_t, m_s))
+    operator.sort_indices()
     return FaceMatch(operator, fell_back)
 
 
@@ -215,7 +220,7 @@ def compatible_faces(
 
 
 def _compatible_candidates(tree: cKDTree, centroids: np.ndarray, normals: np.ndarray,
-                           source_normals: np.ndarray, k: int,
+                           source_normal_columns: np.ndarray, k: int,
                            bound: float) -> tuple[np.ndarray, np.ndarray]:
     """The compatible source faces of some target faces among their k nearest.
 
@@ -223,7 +228,7 @@ def _compatible_candidates(tree: cKDTree, centroids: np.ndarray, normals: np.nda
     ----------
     tree : cKDTree of the source centroids
     centroids, normals : (c, 3) float arrays of the target faces
-    source_normals : (m_s, 3) float array
+    source_normal_columns : (3, m_s) float array, the source normals' x, y and z
     k : int, neighbours to look at
     bound : float, the radius, absolute
 
@@ -235,11 +240,12 @@ def _compatible_candidates(tree: cKDTree, centroids: np.ndarray, normals: np.nda
     """
     distance, nearest = tree.query(centroids, k=k, distance_upper_bound=bound, workers=-1)
     distance, nearest = distance.reshape(len(centroids), -1), nearest.reshape(len(centroids), -1)
-    within = np.isfinite(distance)
-    nearest = np.where(within, nearest, 0)
-    facing = np.einsum("ij,ikj->ik", normals, source_normals[nearest]) > 0
+    nearest[~np.isfinite(distance)] = 0
+    cosine = source_normal_columns[0][nearest] * normals[:, :1]
+    for axis in (1, 2):
+        cosine += source_normal_columns[axis][nearest] * normals[:, axis:axis + 1]
     # The tree returns neighbours by distance, so the remaining slots stay in order.
-    distance[~facing] = np.inf
+    distance[~(cosine > 0)] = np.inf
     return distance, nearest
 
 
@@ -252,7 +258,7 @@ def _neighbourhood_mean(points: np.ndarray, values: np.ndarray, k: int) -> np.nd
 
 def _kernel_weights(distance: np.ndarray, faces: np.ndarray,
                     width: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Gaussian weights of compatible candidates, relative to each row's nearest.
+    """Gaussian weights of compatible candidates, as rows of the averaging operator.
 
     Parameters
     ----------
@@ -263,10 +269,10 @@ def _kernel_weights(distance: np.ndarray, faces: np.ndarray,
 
     Returns
     -------
-    rows : (p,) int array, indices into the c rows
-    cols : (p,) int array, source faces
-    weights : (p,) float array, 1 at each row's nearest compatible face; rows
-        without a compatible face have none
+    counts : (c,) int array, the entries of each row; 0 for rows without a
+        compatible face
+    cols : (p,) int array, source faces, row after row in the slots' order
+    weights : (p,) float array, each row's summing to 1
     """
     nearest = distance.min(axis=1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
@@ -275,9 +281,13 @@ def _kernel_weights(distance: np.ndarray, faces: np.ndarray,
         # NaN (0 / 0, weight 1) at it and at exact ties.
         exponent = (distance - nearest) * (distance + nearest) / (width[:, None] ** 2)
         weights = np.exp(-np.where(exponent > 0, exponent, 0.0))
-    weights[~np.isfinite(distance)] = 0.0
-    rows, slots = np.nonzero(weights > WEIGHT_FLOOR)
-    return rows, faces[rows, slots], weights[rows, slots]
+    kept = np.isfinite(distance) & (weights > WEIGHT_FLOOR)
+    weights[~kept] = 0.0
+    # A running sum adds a row's weights one after another, nearest first.
+    total = np.cumsum(weights, axis=1)[:, -1:]
+    with np.errstate(invalid="ignore"):
+        weights /= total
+    return np.count_nonzero(kept, axis=1), faces[kept], weights[kept]
 
 
 def _fallback_faces(tree: cKDTree, centroids: np.ndarray, normals: np.ndarray,
