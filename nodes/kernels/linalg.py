@@ -45,13 +45,14 @@ PARDISO_FROM = 100_000
 # factorization of the upper triangle.
 PARDISO_SPD = 2
 # PARDISO's iparm, by MKL's 0-based numbers: 0 -> 1 uses these instead of every
-# default; 1 -> 2 orders by METIS's nested dissection (the default, sequential:
-# the same factor in every run); 23 -> 1 factors in two levels. Measured on the
-# warp's system at a million triangles: its triangular solves of 3 right-hand
+# default; 1 -> 3 orders by METIS's nested dissection on every core (the analysis of
+# the warp's system at a million triangles in 2.3 s instead of 3.5 s sequentially,
+# the same factor to the bit, with one thread or two, run after run); 23 -> 1 factors
+# in two levels. Measured on that system: its triangular solves of 3 right-hand
 # sides take 0.19 s instead of 0.7-1.0 s, thirteen solves a warp; the numeric
 # factorization is as fast (1.2-1.5 s) and the analysis, done twice, about 1 s
 # slower. The other entries stay 0, their defaults for this matrix type.
-PARDISO_SETTINGS = {0: 1, 1: 2, 23: 1}
+PARDISO_SETTINGS = {0: 1, 1: 3, 23: 1}
 
 
 class SPDSolver:

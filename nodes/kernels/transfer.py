@@ -700,11 +700,14 @@ def _frame_layout(operator: sp.csr_matrix, n_faces: int) -> sp.csr_matrix:
     -------
     (3 r, 9 m) scipy.sparse.csr_matrix
     """
-    entries = operator.tocoo()
-    face, column = np.divmod(entries.col, 3)
-    rows = np.concatenate([c * operator.shape[0] + entries.row for c in range(3)])
-    cols = np.concatenate([9 * face + 3 * c + column for c in range(3)])
-    return sp.csr_matrix((np.tile(entries.data, 3), (rows, cols)),
+    operator = sp.csr_matrix(operator)
+    operator.sum_duplicates()  # sorted column indices, which the mapping keeps sorted
+    face, column = np.divmod(operator.indices, 3)
+    nnz = operator.indptr[-1]
+    indptr = np.concatenate([operator.indptr] + [operator.indptr[1:] + c * nnz for c in (1, 2)])
+    # Each coordinate's rows are the operator's rows, reading that coordinate's entries.
+    indices = np.concatenate([9 * face + 3 * c + column for c in range(3)])
+    return sp.csr_matrix((np.tile(operator.data, 3), indices, indptr),
                          shape=(3 * operator.shape[0], 9 * n_faces))
 
 
