@@ -13,16 +13,21 @@ with NumPy's own ``NUMPY_MADVISE_HUGEPAGE`` variable.
 
 Freed memory is kept for the next array (:func:`keep_freed_memory`). glibc's
 malloc by default gives blocks from 128 kB up mappings of their own (a
-threshold it raises only as it sees such blocks freed) and trims the heap
-whenever 128 kB at its top are free, so big temporaries are fresh memory
-whose pages fault in one at a time; on the virtual machines of the bench a
-page fault is expensive. Measured there, quiet: the first mean-value
-Laplacian of a million-triangle mesh took 6.9 s, 6.8 s of it in the kernel,
-against 1.0 s with the settings below; the million size's cold run went
-from 190 s to 145 s (kernel time 77 s -> 56 s). Blocks from
-:data:`OWN_MAPPING_FROM` up still come from and go back to the system at
-once, so the largest arrays, which make the peak, do not linger: keeping
-blocks up to 1 GB as well gave 138 s, but a peak of 7.7 GB instead of 6.7.
+threshold it raises only as it sees such blocks freed, to 32 MB at most) and
+trims the heap whenever 128 kB at its top are free, so big temporaries are
+fresh memory whose pages fault in one at a time. On the virtual machines of
+the bench a page the system gets back from the process is soon handed back
+to the host (free page reporting), and faulting it in again costs the host's
+work: measured in one process, the first 2 GB of fresh arrays touched at
+0.4 s a GB, the next at 3.8-8.8 s a GB. So every block comes from the heap
+(no mappings of their own) and the heap is never trimmed: a process keeps
+the memory it once had and reuses it. Measured there, the million size's
+cold run, one run each: kernel time 55 s -> 34 s, cold run 124 s -> 105 s,
+the same peak (5.9 GB); the whole million bench 126 s -> 109 s cold, peak
+6.6 -> 6.8 GB. (Earlier, with blocks below 32 MB kept and the rest mapped:
+the first mean-value Laplacian of a million-triangle mesh 6.9 s -> 1.0 s, the
+cold run 190 s -> 145 s.) The cost is that memory freed by one edit stays
+with the process for the next instead of going back to the system.
 """
 
 from __future__ import annotations
@@ -52,17 +57,15 @@ def prefer_small_pages() -> bool:
 
 
 # glibc's mallopt parameters (malloc.h).
-_M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_THRESHOLD = -1, -2, -3
-# Blocks from this size up get a mapping of their own (the largest threshold glibc's
-# default would ever adapt to, fixed from the start instead of learnt).
-OWN_MAPPING_FROM = 32 << 20
-# Free memory kept at the top of the heap before it is handed back, and the margin
-# the heap grows by: a few of the arrays below OWN_MAPPING_FROM.
-KEPT_FREE = 1 << 30
+_M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_MAX = -1, -2, -4
+# No block gets a mapping of its own (mallopt's documented 0), the heap is never
+# trimmed (its documented -1), and the heap grows by this margin at a time.
+OWN_MAPPINGS = 0
+NEVER_TRIM = -1
 GROWTH_MARGIN = 64 << 20
 # Set by the user, these variables choose malloc's behaviour themselves.
-MALLOC_VARIABLES = ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_", "MALLOC_TOP_PAD_",
-                    "GLIBC_TUNABLES")
+MALLOC_VARIABLES = ("MALLOC_MMAP_MAX_", "MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_",
+                    "MALLOC_TOP_PAD_", "GLIBC_TUNABLES")
 
 
 def keep_freed_memory() -> bool:
@@ -81,6 +84,6 @@ def keep_freed_memory() -> bool:
         mallopt = ctypes.CDLL(None).mallopt
     except (OSError, AttributeError):  # no C library to load, or not glibc's interface
         return False
-    settings = ((_M_MMAP_THRESHOLD, OWN_MAPPING_FROM), (_M_TRIM_THRESHOLD, KEPT_FREE),
+    settings = ((_M_MMAP_MAX, OWN_MAPPINGS), (_M_TRIM_THRESHOLD, NEVER_TRIM),
                 (_M_TOP_PAD, GROWTH_MARGIN))
     return all([mallopt(option, value) == 1 for option, value in settings])

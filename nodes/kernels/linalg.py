@@ -159,6 +159,10 @@ def pardiso_solver_class() -> type | None:
         return None
     # Without this, every solver searches for the library again.
     os.environ.setdefault("PYPARDISO_MKL_RT", found.libmkl._name)
+    # Factors then come from malloc instead of MKL's own pool, which maps each one
+    # afresh; where malloc keeps freed memory, a new factor reuses an old one's pages
+    # (a million-triangle warp: 166k page faults -> 7k, 8.7 s -> 2.3 s in the kernel).
+    found.libmkl.mkl_disable_fast_mm()
     return PyPardisoSolver
 
 
