@@ -370,20 +370,22 @@ def map_polar_gradients(correspondence: sp.csr_matrix, gradients: PolarGradients
     if single.all():
         return gradients.take_faces(source)
     averaged = np.flatnonzero(~single)
-    mean = csr[averaged]
     matrices = np.empty((gradients.n_frames, csr.shape[0], 3, 3))
     rotations = np.empty((gradients.n_frames, csr.shape[0], 4))
-    matrices[:, single] = gradients.matrices[:, source]
-    rotations[:, single] = gradients.polar_at(source)[0]
 
     # Frame by frame, so that no temporary is the size of the whole field; the
     # averages of frames on every core (sparse products release the GIL), the
-    # rotations' chunks of a frame on every core (polar_rotations).
+    # rotations' chunks of a frame on every core (polar_rotations). Every row is
+    # averaged, since a copy of the operator's averaged rows would be most of it
+    # (540 MB at a million faces); the single rows are then set to their face's own
+    # values, which keep the sign of a zero.
     def average(frames: slice) -> None:
         for frame in range(gradients.n_frames)[frames]:
-            matrices[frame, averaged] = map_face_field(mean, gradients.matrices[frame])
+            matrices[frame] = map_face_field(csr, gradients.matrices[frame])
 
     threaded_blocks(average, gradients.n_frames, 1)
+    matrices[:, single] = gradients.matrices[:, source]
+    rotations[:, single] = gradients.polar_at(source)[0]
     for frame in range(gradients.n_frames):
         rotations[frame, averaged] = polar_rotations(matrices[frame, averaged])
     return PolarGradients(matrices, rotations)
