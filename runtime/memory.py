@@ -57,15 +57,21 @@ def prefer_small_pages() -> bool:
 
 
 # glibc's mallopt parameters (malloc.h).
-_M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_MAX = -1, -2, -4
+_M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_MAX, _M_ARENA_MAX = -1, -2, -4, -8
 # No block gets a mapping of its own (mallopt's documented 0), the heap is never
 # trimmed (its documented -1), and the heap grows by this margin at a time.
 OWN_MAPPINGS = 0
 NEVER_TRIM = -1
 GROWTH_MARGIN = 64 << 20
+# Threads allocate from the one heap too: an arena of its own per thread is made of
+# 64 MB mappings that glibc unmaps once they are empty, so the blocks of a thread pool's
+# work came fresh at every call (the million's mapped gradients: 408k page faults -> 44k;
+# the cold run's peak 5.9 -> 5.2 GB). The threads here allocate a few large arrays
+# each, so sharing the heap's lock costs nothing measurable.
+ARENAS = 1
 # Set by the user, these variables choose malloc's behaviour themselves.
-MALLOC_VARIABLES = ("MALLOC_MMAP_MAX_", "MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_",
-                    "MALLOC_TOP_PAD_", "GLIBC_TUNABLES")
+MALLOC_VARIABLES = ("MALLOC_ARENA_MAX", "MALLOC_MMAP_MAX_", "MALLOC_MMAP_THRESHOLD_",
+                    "MALLOC_TRIM_THRESHOLD_", "MALLOC_TOP_PAD_", "GLIBC_TUNABLES")
 
 
 def keep_freed_memory() -> bool:
@@ -85,5 +91,5 @@ def keep_freed_memory() -> bool:
     except (OSError, AttributeError):  # no C library to load, or not glibc's interface
         return False
     settings = ((_M_MMAP_MAX, OWN_MAPPINGS), (_M_TRIM_THRESHOLD, NEVER_TRIM),
-                (_M_TOP_PAD, GROWTH_MARGIN))
+                (_M_TOP_PAD, GROWTH_MARGIN), (_M_ARENA_MAX, ARENAS))
     return all([mallopt(option, value) == 1 for option, value in settings])

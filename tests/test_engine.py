@@ -460,7 +460,7 @@ def test_malloc_keeps_freed_memory_unless_the_user_chose(monkeypatch):
         "mallopt": staticmethod(lambda option, value: calls.append((option, value)) or 1)}))
     assert memory.keep_freed_memory() is True
     assert dict(calls) == {-4: memory.OWN_MAPPINGS, -1: memory.NEVER_TRIM,
-                           -2: memory.GROWTH_MARGIN}
+                           -2: memory.GROWTH_MARGIN, -8: memory.ARENAS}
     calls.clear()
     monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "65536")  # Dask's nanny sets this one
     assert memory.keep_freed_memory() is False and calls == []

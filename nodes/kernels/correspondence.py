@@ -236,11 +236,12 @@ def _compatible_candidates(tree: cKDTree, centroids: np.ndarray, normals: np.nda
     -------
     distance : (c, k) float array, nearest first among the compatible ones; Inf
         where the slot holds no compatible face
-    faces : (c, k) int array, the source faces (0 in empty slots)
+    faces : (c, k) int32 array, the source faces (0 in empty slots)
     """
     distance, nearest = tree.query(centroids, k=k, distance_upper_bound=bound, workers=-1)
     distance, nearest = distance.reshape(len(centroids), -1), nearest.reshape(len(centroids), -1)
-    nearest[~np.isfinite(distance)] = 0
+    # 32-bit face ids: the candidates of a million target faces take 0.77 GB, not 1 GB.
+    nearest = np.where(np.isfinite(distance), nearest, 0).astype(np.int32)
     cosine = source_normal_columns[0][nearest] * normals[:, :1]
     for axis in (1, 2):
         cosine += source_normal_columns[axis][nearest] * normals[:, axis:axis + 1]
