@@ -8,6 +8,7 @@ from animsynth.nodes.kernels.mesh import bounding_box_diagonal
 from animsynth.nodes.kernels.warp import (
     collapse_ratios,
     crowded_marker_pairs,
+    facing_neighbours,
     least_squares_mesh,
     mean_value_laplacian,
     warp_meshes,
@@ -171,3 +172,24 @@ def test_a_collapsed_warp_is_reported_with_the_mesh_and_its_area_ratio():
                         "e.g. at the ends of limbs, ears and tail"]
     assert warp_warnings(mesh.vertices, mesh.faces, mesh.vertices, mesh.faces, markers,
                          mesh.vertices, mesh.vertices) == []
+
+
+@pytest.mark.parametrize("k", [1, 2, 8])
+def test_facing_neighbours_are_the_first_facing_of_the_k_nearest_ties_included(k):
+    rng = np.random.default_rng(3)
+    # Tree points on a coarse lattice, some twice with opposite normals: ties for the nearest.
+    lattice = rng.integers(0, 6, size=(400, 3)).astype(float)
+    tree_points = np.concatenate([lattice, lattice[:100]])
+    tree_normals = rng.normal(size=(len(tree_points), 3))
+    tree_normals[400:] = -tree_normals[:100]
+    points = np.concatenate([rng.uniform(0, 5, size=(300, 3)), lattice[:50]])
+    normals = rng.normal(size=(len(points), 3))
+    tree = cKDTree(tree_points)
+    _, candidates = tree.query(points, k=k)
+    candidates = candidates.reshape(len(points), -1)
+    facing = np.einsum("ij,ikj->ik", normals, tree_normals[candidates]) > 0
+    expected = np.where(facing.any(axis=1),
+                        candidates[np.arange(len(points)), np.argmax(facing, axis=1)], -1)
+    found = facing_neighbours(tree, points, normals, tree_normals, k)
+    np.testing.assert_array_equal(found, expected)
+    assert (found == -1).any() and (found >= 0).any()
