@@ -68,10 +68,9 @@ from animsynth.nodes.kernels.rotations import polar_rotations
 RADIUS = 0.02
 MAX_NEIGHBOURS = 64
 
-# Target faces matched at a time. Their (faces x neighbours) temporaries, 8 MB each,
-# stay below the size from which the engine has glibc map blocks of their own (32 MB,
-# runtime/memory.py), so they reuse freed memory instead of faulting in fresh pages:
-# 14 s instead of 17 s for a million faces.
+# Target faces matched at a time: their (faces x neighbours) temporaries are 8 MB each.
+# A million faces 64k at a time (32 MB temporaries) took 17 s instead of 14 s, in a
+# process whose malloc mapped every block from 32 MB up afresh.
 CHUNK = 1 << 14
 
 # Kernel width sigma = face size x local misfit / SHARPNESS, i.e. 20 times the local
@@ -284,7 +283,8 @@ def _kernel_weights(distance: np.ndarray, faces: np.ndarray,
         weights = np.exp(-np.where(exponent > 0, exponent, 0.0))
     kept = np.isfinite(distance) & (weights > WEIGHT_FLOOR)
     weights[~kept] = 0.0
-    # A running sum adds a row's weights one after another, nearest first.
+    # A running sum, not numpy's pairwise one: each row's total is summed entry after
+    # entry, nearest first, as it was when the operator's rows were summed from a list.
     total = np.cumsum(weights, axis=1)[:, -1:]
     with np.errstate(invalid="ignore"):
         weights /= total
