@@ -29,6 +29,7 @@ import numpy as np
 
 from animsynth.nodes.kernels.errors import InvalidInput
 from animsynth.nodes.kernels.implicit import RoundCones, round_cone_distances
+from animsynth.nodes.kernels.parallel import threaded_blocks
 from animsynth.nodes.kernels.rotations import axis_angle_quaternions, matrices_from_quaternions
 
 # Default smooth-union width of a bone with its parent, relative to the bone's start radius.
@@ -37,6 +38,9 @@ BLEND_FRACTION = 0.5
 INFLUENCES = 4
 # Width of the skinning weights' fall-off across a joint, relative to the bone's mean radius.
 WEIGHT_FALLOFF = 0.5
+# Vertices skinned at a time: their (vertices x bones x 3) temporaries stay a few MB
+# (a 500,000-vertex creature's were 370 MB each), and blocks run on every core.
+SKIN_BLOCK = 8192
 
 
 @dataclass(frozen=True, eq=False)
@@ -369,17 +373,23 @@ def skinning_weights(vertices: np.ndarray, skeleton: Skeleton,
     Skin with c = min(influences, j - 1)
     """
     cones = skeleton_cones(skeleton)
-    distances = np.maximum(round_cone_distances(vertices, cones), 0.0)
     widths = falloff * 0.5 * (cones.start_radii + cones.end_radii)
-    scores = -((distances / widths) ** 2)
     c = min(influences, cones.n_cones)
-    best = np.argpartition(-scores, c - 1, axis=1)[:, :c]
-    best_scores = np.take_along_axis(scores, best, axis=1)
-    order = np.argsort(-best_scores, axis=1, kind="stable")
-    best = np.take_along_axis(best, order, axis=1)
-    best_scores = np.take_along_axis(best_scores, order, axis=1)
-    weights = np.exp(best_scores - best_scores[:, :1])
-    weights /= weights.sum(axis=1, keepdims=True)
+    best = np.empty((len(vertices), c), dtype=np.int64)
+    weights = np.empty((len(vertices), c))
+
+    def skin(rows: slice) -> None:
+        distances = np.maximum(round_cone_distances(vertices[rows], cones), 0.0)
+        scores = -((distances / widths) ** 2)
+        chosen = np.argpartition(-scores, c - 1, axis=1)[:, :c]
+        chosen_scores = np.take_along_axis(scores, chosen, axis=1)
+        order = np.argsort(-chosen_scores, axis=1, kind="stable")
+        best[rows] = np.take_along_axis(chosen, order, axis=1)
+        chosen_scores = np.take_along_axis(chosen_scores, order, axis=1)
+        weights[rows] = np.exp(chosen_scores - chosen_scores[:, :1])
+        weights[rows] /= weights[rows].sum(axis=1, keepdims=True)
+
+    threaded_blocks(skin, len(vertices), SKIN_BLOCK)
     return Skin(bones=(best + 1).astype(np.int64), weights=weights)
 
 
@@ -398,8 +408,12 @@ def skinned_vertices(vertices: np.ndarray, skin: Skin, transforms: np.ndarray) -
     """
     homogeneous = np.concatenate([vertices, np.ones((len(vertices), 1))], axis=1)
     frames = np.empty((len(transforms), len(vertices), 3))
-    for f, frame in enumerate(transforms):
-        # One frame at a time keeps the (n, c, 3, 4) gather small.
-        blended = np.einsum("nc,ncab->nab", skin.weights, frame[skin.bones])
-        frames[f] = np.einsum("nab,nb->na", blended, homogeneous)
+
+    def pose(block: slice) -> None:
+        # One frame at a time keeps the (n, c, 3, 4) gather small; frames on every core.
+        for f in range(len(transforms))[block]:
+            blended = np.einsum("nc,ncab->nab", skin.weights, transforms[f][skin.bones])
+            frames[f] = np.einsum("nab,nb->na", blended, homogeneous)
+
+    threaded_blocks(pose, len(transforms), 1)
     return frames
