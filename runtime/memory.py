@@ -63,12 +63,14 @@ _M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_MAX, _M_ARENA_MAX = -1, -2, -4, -8
 OWN_MAPPINGS = 0
 NEVER_TRIM = -1
 GROWTH_MARGIN = 64 << 20
-# Threads allocate from the one heap too: an arena of its own per thread is made of
-# 64 MB mappings that glibc unmaps once they are empty, so the blocks of a thread pool's
-# work came fresh at every call (the million's mapped gradients: 408k page faults -> 44k;
-# the cold run's peak 5.9 -> 5.2 GB). The threads here allocate a few large arrays
-# each, so sharing the heap's lock costs nothing measurable.
-ARENAS = 1
+# Arenas, the heaps threads allocate from: one per core this process may run on, so the
+# pools' threads (one per core) rarely share a lock. A thread's arena is made of 64 MB
+# mappings that glibc unmaps once they are empty, so fewer arenas fault in less; one
+# arena for all threads faults least but makes them wait for each other. Measured
+# (Elephant scribble change, median of 12, two runs; the million's mapped gradients'
+# page faults): one arena 0.60, 0.53 s, 44k; one per core 0.37, 0.37 s, 323k; glibc's
+# default (eight per core) 0.38, 0.46 s, 408k.
+ARENAS_PER_CORE = 1
 # Set by the user, these variables choose malloc's behaviour themselves.
 MALLOC_VARIABLES = ("MALLOC_ARENA_MAX", "MALLOC_MMAP_MAX_", "MALLOC_MMAP_THRESHOLD_",
                     "MALLOC_TRIM_THRESHOLD_", "MALLOC_TOP_PAD_", "GLIBC_TUNABLES")
@@ -90,6 +92,7 @@ def keep_freed_memory() -> bool:
         mallopt = ctypes.CDLL(None).mallopt
     except (OSError, AttributeError):  # no C library to load, or not glibc's interface
         return False
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     settings = ((_M_MMAP_MAX, OWN_MAPPINGS), (_M_TRIM_THRESHOLD, NEVER_TRIM),
-                (_M_TOP_PAD, GROWTH_MARGIN), (_M_ARENA_MAX, ARENAS))
+                (_M_TOP_PAD, GROWTH_MARGIN), (_M_ARENA_MAX, ARENAS_PER_CORE * (cores or 1)))
     return all([mallopt(option, value) == 1 for option, value in settings])

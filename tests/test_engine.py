@@ -449,6 +449,7 @@ def test_the_engine_asks_numpy_for_ordinary_pages_unless_the_user_chose(monkeypa
 
 def test_malloc_keeps_freed_memory_unless_the_user_chose(monkeypatch):
     import ctypes
+    import os
     import sys
 
     from animsynth.runtime import memory
@@ -459,8 +460,9 @@ def test_malloc_keeps_freed_memory_unless_the_user_chose(monkeypatch):
     monkeypatch.setattr(ctypes, "CDLL", lambda name: type("libc", (), {
         "mallopt": staticmethod(lambda option, value: calls.append((option, value)) or 1)}))
     assert memory.keep_freed_memory() is True
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     assert dict(calls) == {-4: memory.OWN_MAPPINGS, -1: memory.NEVER_TRIM,
-                           -2: memory.GROWTH_MARGIN, -8: memory.ARENAS}
+                           -2: memory.GROWTH_MARGIN, -8: memory.ARENAS_PER_CORE * cores}
     calls.clear()
     monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "65536")  # Dask's nanny sets this one
     assert memory.keep_freed_memory() is False and calls == []
